@@ -1,0 +1,1 @@
+"""The paper's parametric optimisation of a whole gait step (sections 4-5)."""
