@@ -1,0 +1,486 @@
+"""rosbag2 recordings of a gait, written and read without rclpy.
+
+Layout (ROS.md "Recordings", STACK.md "Recordings")::
+
+    <parent>/<name>/metadata.yaml      rosbag2 metadata, version 9 (Jazzy)
+    <parent>/<name>/<name>_0.mcap      MCAP, profile "ros2", schema encoding "ros2msg",
+                                       message encoding "cdr"
+
+Topics (``namespace`` defaults to ``/bipgait``, the node's private namespace):
+
+=========================  ==================================  ==========================
+topic                      type                                offered QoS
+=========================  ==================================  ==========================
+``~/joint_states``         sensor_msgs/msg/JointState          reliable, volatile, 10
+``~/l_foot_wrench``        geometry_msgs/msg/WrenchStamped     reliable, volatile, 10
+``~/r_foot_wrench``        geometry_msgs/msg/WrenchStamped     reliable, volatile, 10
+``~/base_odom``            nav_msgs/msg/Odometry               reliable, volatile, 10
+``~/trajectory``           trajectory_msgs/msg/JointTrajectory reliable, transient_local, 1
+=========================  ==================================  ==========================
+
+The streamed topics hold one message per stream sample t_k = k / rate over
+[0, n_periods P) (half-open, so a looped replay is seamless); ``~/trajectory`` holds
+one message, the whole period, stamped at the start time. Every message's log time
+(and publish time) equals its header stamp: start_time_ns + round(t_k 1e9).
+
+What the MCAP file carries, as rosbag2's own MCAP storage plugin writes it:
+
+* one Schema per type, named ``pkg/msg/Type``, encoding ``ros2msg``, whose text is the
+  type's ``.msg`` file followed, for each nested type once (depth first, in order of
+  appearance), by a line of 80 ``=``, a line ``MSG: pkg/Type`` and that type's
+  ``.msg`` text. The ``.msg`` files are read from the installed ROS interface
+  packages (``<prefix>/share/<pkg>/msg/``, prefixes from AMENT_PREFIX_PATH and
+  sys.prefix), never copied by hand;
+* one Channel per topic, message encoding ``cdr``, with channel metadata
+  ``offered_qos_profiles`` (the QoS list as a YAML string) and ``topic_type_hash``
+  (the RIHS01 hash from the interface package's ``.json`` file, if installed);
+* a Metadata record ``rosbag2`` whose ``serialized_metadata`` is the same YAML as
+  ``metadata.yaml`` (without its top-level key): Jazzy's MCAP plugin reads the metadata
+  version from it to decode the channels' QoS strings, and assumes version 8 without it.
+
+``metadata.yaml`` and the channels describe each topic identically (name, type
+spelling, ``cdr``, QoS): the ``rosbags`` reader silently drops a topic whose
+descriptions differ.
+
+Writing is atomic: the bag is built in a hidden temporary directory in the same
+parent, every file and the directory are fsync'ed, and the directory is renamed into
+place. On any failure the temporary directory is removed and nothing exists under the
+final name. Bag names are server-chosen identifiers and are validated
+(:func:`validate_bag_name`).
+
+Messages are encoded by ``mcap_ros2``'s CDR encoder, which writes exactly the payload
+(rclpy's serializer pads buffers, which ``rosbags`` rejects).
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import sys
+import tempfile
+import time
+from functools import lru_cache
+from pathlib import Path
+from typing import Iterable, Iterator, NamedTuple
+
+import yaml
+from mcap.reader import make_reader
+from mcap.writer import CompressionType
+from mcap_ros2.decoder import DecoderFactory
+from mcap_ros2.writer import Writer as _McapRos2Writer
+
+from bipgait_ros.export.ros_convention import (
+    RosPeriod,
+    joint_state_msg,
+    joint_trajectory_msg,
+    odometry_msg,
+    sample,
+    stream_times,
+    wrench_msg,
+)
+
+DEFAULT_NAMESPACE = "/bipgait"
+DEFAULT_RATE_HZ = 200.0
+ROS_DISTRO = "jazzy"
+METADATA_VERSION = 9
+SEPARATOR = "=" * 80
+
+# topic suffix -> message type, in the order the bag lists them.
+TOPIC_TYPES = {
+    "joint_states": "sensor_msgs/msg/JointState",
+    "l_foot_wrench": "geometry_msgs/msg/WrenchStamped",
+    "r_foot_wrench": "geometry_msgs/msg/WrenchStamped",
+    "base_odom": "nav_msgs/msg/Odometry",
+    "trajectory": "trajectory_msgs/msg/JointTrajectory",
+}
+STREAM_TOPICS = ("joint_states", "l_foot_wrench", "r_foot_wrench", "base_odom")
+LATCHED_TOPICS = ("trajectory",)
+
+# RMW_DURATION_INFINITE as rosbag2 (Jazzy) records it for the default QoS durations.
+_INFINITE = {"sec": 9223372036, "nsec": 854775807}
+
+_PRIMITIVES = frozenset({
+    "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
+    "int32", "uint32", "int64", "uint64", "string", "wstring",
+})
+_BAG_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}")
+
+
+class BagMessage(NamedTuple):
+    """One message of a bag: topic, log time (ns since the epoch), decoded message
+    (a ``types.SimpleNamespace`` tree from mcap_ros2, fields as in the .msg)."""
+
+    topic: str
+    log_time_ns: int
+    msg: object
+
+
+# --------------------------------------------------------------------------- QoS
+def qos_profile(*, durability: str = "volatile", depth: int = 10,
+                reliability: str = "reliable") -> dict:
+    """One offered QoS profile in rosbag2's version-9 form (string policies)."""
+    return {
+        "history": "keep_last",
+        "depth": int(depth),
+        "reliability": reliability,
+        "durability": durability,
+        "deadline": dict(_INFINITE),
+        "lifespan": dict(_INFINITE),
+        "liveliness": "automatic",
+        "liveliness_lease_duration": dict(_INFINITE),
+        "avoid_ros_namespace_conventions": False,
+    }
+
+
+STREAM_QOS = qos_profile(durability="volatile", depth=10)
+LATCHED_QOS = qos_profile(durability="transient_local", depth=1)
+
+
+def topic_qos(suffix: str) -> dict:
+    """The QoS the node offers on topic ``suffix`` (recorded as offered_qos_profiles)."""
+    return dict(LATCHED_QOS if suffix in LATCHED_TOPICS else STREAM_QOS)
+
+
+# --------------------------------------------------------------------------- .msg files
+def interface_prefixes() -> list[Path]:
+    """Install prefixes searched for ``share/<pkg>/msg/*.msg``: AMENT_PREFIX_PATH entries,
+    then sys.prefix (the venv the ROS wheels are installed in)."""
+    seen, out = set(), []
+    for entry in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) + [sys.prefix]:
+        if entry and entry not in seen:
+            seen.add(entry)
+            out.append(Path(entry))
+    return out
+
+
+def _split_type(type_name: str) -> tuple[str, str]:
+    """'pkg/msg/Name' or 'pkg/Name' -> ('pkg', 'Name')."""
+    parts = type_name.split("/")
+    if len(parts) == 3 and parts[1] == "msg":
+        return parts[0], parts[2]
+    if len(parts) == 2:
+        return parts[0], parts[1]
+    raise ValueError(f"not a ROS message type name: {type_name!r}")
+
+
+def find_msg_file(type_name: str, suffix: str = ".msg") -> Path:
+    """Path of the installed ``.msg`` (or ``.json``) file of a message type."""
+    pkg, name = _split_type(type_name)
+    tried = []
+    for prefix in interface_prefixes():
+        path = prefix / "share" / pkg / "msg" / (name + suffix)
+        if path.is_file():
+            return path
+        tried.append(str(path))
+    raise FileNotFoundError(
+        f"message definition for {pkg}/msg/{name} not found; install its interface "
+        f"package (e.g. ros-jazzy-common-interfaces) or set AMENT_PREFIX_PATH. Tried: "
+        + ", ".join(tried)
+    )
+
+
+@lru_cache(maxsize=None)
+def _msg_text(pkg: str, name: str) -> str:
+    return find_msg_file(f"{pkg}/{name}").read_text(encoding="utf-8")
+
+
+def msg_dependencies(text: str, pkg: str) -> list[str]:
+    """Nested message types of a .msg text, as 'pkg/Name', in order of appearance."""
+    deps = []
+    for line in text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        token = line.split()[0]
+        base = re.match(r"[A-Za-z0-9_/]+", token)
+        if base is None:
+            continue
+        ftype = base.group(0)
+        if ftype in _PRIMITIVES:
+            continue
+        if "/" in ftype:
+            dpkg, dname = _split_type(ftype)
+        else:
+            dpkg, dname = pkg, ftype
+        dep = f"{dpkg}/{dname}"
+        if dep not in deps:
+            deps.append(dep)
+    return deps
+
+
+@lru_cache(maxsize=None)
+def message_definition(type_name: str) -> str:
+    """The full ros2msg schema text of a type, as rosbag2 stores it in MCAP (see the
+    module docstring): the .msg, then every nested type once, depth first."""
+    pkg, name = _split_type(type_name)
+    seen: set[str] = set()
+
+    def expand(dpkg: str, dname: str) -> str:
+        text = _msg_text(dpkg, dname)
+        out = text
+        for dep in msg_dependencies(text, dpkg):
+            if dep in seen:
+                continue
+            seen.add(dep)
+            out += "\n" + SEPARATOR + "\nMSG: " + dep + "\n" + expand(*dep.split("/"))
+        return out
+
+    return expand(pkg, name)
+
+
+@lru_cache(maxsize=None)
+def type_description_hash(type_name: str) -> str:
+    """RIHS01 type hash from the interface package's .json, or '' if not installed."""
+    pkg, name = _split_type(type_name)
+    try:
+        data = json.loads(find_msg_file(type_name, ".json").read_text(encoding="utf-8"))
+    except (FileNotFoundError, ValueError):
+        return ""
+    for entry in data.get("type_hashes", []):
+        if entry.get("type_name") == f"{pkg}/msg/{name}":
+            return str(entry.get("hash_string", ""))
+    return ""
+
+
+# --------------------------------------------------------------------------- names
+def validate_bag_name(name: str) -> str:
+    """Accept only a plain identifier: letters, digits, '_', '-', '.', starting with a
+    letter or digit, no '..', at most 128 characters. Raise ValueError otherwise."""
+    if not isinstance(name, str) or not _BAG_NAME.fullmatch(name) or ".." in name:
+        raise ValueError(
+            f"invalid bag name {name!r}: use 1-128 characters from [A-Za-z0-9_.-], "
+            "starting with a letter or digit, without '..' or path separators"
+        )
+    return name
+
+
+def topic_name(namespace: str, suffix: str) -> str:
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    return f"{ns}/{suffix}"
+
+
+# --------------------------------------------------------------------------- writing
+class _BagWriter(_McapRos2Writer):
+    """mcap_ros2's Writer plus channels that carry rosbag2's channel metadata.
+
+    mcap-ros2-support 0.6.0 registers a channel on a topic's first message, without
+    metadata; rosbag2 and rosbags need ``offered_qos_profiles`` there. We register the
+    channel ourselves through the same underlying mcap writer and hand its id to the
+    mcap_ros2 writer's topic map (its attributes ``_writer`` and ``_channel_ids``).
+    """
+
+    def register_topic(self, topic: str, schema, metadata: dict) -> int:
+        if not hasattr(self, "_writer") or not isinstance(getattr(self, "_channel_ids", None), dict):
+            raise RuntimeError("unsupported mcap_ros2 Writer internals; pin mcap-ros2-support 0.6.0")
+        channel_id = self._writer.register_channel(
+            topic=topic, message_encoding="cdr", schema_id=schema.id, metadata=metadata
+        )
+        self._channel_ids[topic] = channel_id
+        return channel_id
+
+
+def _fsync_path(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _metadata(name: str, topics: list[dict], counts: dict, t_first: int, t_last: int,
+              custom_data: dict) -> dict:
+    file_name = f"{name}_0.mcap"
+    total = sum(counts.values())
+    duration = max(0, t_last - t_first)
+    return {
+        "version": METADATA_VERSION,
+        "storage_identifier": "mcap",
+        "duration": {"nanoseconds": duration},
+        "starting_time": {"nanoseconds_since_epoch": t_first},
+        "message_count": total,
+        "topics_with_message_count": [
+            {
+                "topic_metadata": {
+                    "name": tp["name"],
+                    "type": tp["type"],
+                    "serialization_format": "cdr",
+                    "offered_qos_profiles": [tp["qos"]],
+                    "type_description_hash": tp["hash"],
+                },
+                "message_count": counts[tp["name"]],
+            }
+            for tp in topics
+        ],
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": [file_name],
+        "files": [
+            {
+                "path": file_name,
+                "starting_time": {"nanoseconds_since_epoch": t_first},
+                "duration": {"nanoseconds": duration},
+                "message_count": total,
+            }
+        ],
+        "custom_data": {str(k): str(v) for k, v in custom_data.items()},
+        "ros_distro": ROS_DISTRO,
+    }
+
+
+def _dump_yaml(data) -> str:
+    return yaml.safe_dump(data, default_flow_style=False, sort_keys=False)
+
+
+def write_gait_bag(
+    period: RosPeriod,
+    parent_dir: str | os.PathLike,
+    name: str,
+    *,
+    rate_hz: float = DEFAULT_RATE_HZ,
+    start_time_ns: int | None = None,
+    n_periods: int = 1,
+    namespace: str = DEFAULT_NAMESPACE,
+    custom_data: dict | None = None,
+    compress: bool = False,
+) -> Path:
+    """Record ``n_periods`` periods of the gait, streamed at ``rate_hz``, as a rosbag2 bag
+    ``<parent_dir>/<name>`` and return its path.
+
+    ``start_time_ns``: stamp of the first sample (ns since the epoch; default now).
+    Stream samples are interpolated from ``period`` (:func:`ros_convention.sample`,
+    linear) with the base x advancing 2 step lengths per period. ``custom_data``
+    (string -> string) goes into metadata.yaml's ``custom_data`` after the gait's own
+    entries. ``compress`` uses zstd MCAP chunks (default: uncompressed, rosbag2's
+    default). Raises ValueError for a bad name or arguments, FileExistsError when the
+    bag exists already; leaves nothing behind on failure.
+    """
+    validate_bag_name(name)
+    parent = Path(parent_dir)
+    if not parent.is_dir():
+        raise FileNotFoundError(f"bag parent directory {parent} does not exist")
+    final = parent / name
+    if final.exists() or final.is_symlink():
+        raise FileExistsError(f"bag {final} exists already; not overwriting")
+    if start_time_ns is None:
+        start_time_ns = time.time_ns()
+    start_time_ns = int(start_time_ns)
+    if start_time_ns < 0:
+        raise ValueError("start_time_ns must be >= 0")
+
+    times = stream_times(period, rate_hz, n_periods)
+    stream = sample(period, times, loop=True)
+    stamps = [start_time_ns + int(round(float(t) * 1e9)) for t in times]
+
+    topics = [
+        {"suffix": s, "name": topic_name(namespace, s), "type": TOPIC_TYPES[s],
+         "qos": topic_qos(s), "hash": type_description_hash(TOPIC_TYPES[s])}
+        for s in TOPIC_TYPES
+    ]
+    by_suffix = {tp["suffix"]: tp for tp in topics}
+    counts = {tp["name"]: (len(stamps) if tp["suffix"] in STREAM_TOPICS else 1) for tp in topics}
+    t_first = min([start_time_ns] + stamps)
+    t_last = max([start_time_ns] + stamps)
+    meta = _metadata(
+        name, topics, counts, t_first, t_last,
+        {
+            "bipgait.generator": "bipgait_ros.export.bag",
+            "bipgait.speed_m_s": repr(period.speed),
+            "bipgait.step_length_m": repr(period.step_length),
+            "bipgait.step_time_s": repr(period.step_time),
+            "bipgait.stream_rate_hz": repr(float(rate_hz)),
+            "bipgait.n_periods": str(int(n_periods)),
+            **(custom_data or {}),
+        },
+    )
+
+    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=".partial", dir=parent))
+    try:
+        mcap_path = tmp / f"{name}_0.mcap"
+        with open(mcap_path, "wb") as f:
+            writer = _BagWriter(
+                f, compression=CompressionType.ZSTD if compress else CompressionType.NONE
+            )
+            schemas = {}
+            for tp in topics:
+                if tp["type"] not in schemas:
+                    schemas[tp["type"]] = writer.register_msgdef(
+                        tp["type"], message_definition(tp["type"])
+                    )
+                writer.register_topic(
+                    tp["name"], schemas[tp["type"]],
+                    {"offered_qos_profiles": _dump_yaml([tp["qos"]]),
+                     "topic_type_hash": tp["hash"]},
+                )
+
+            def put(suffix: str, msg: dict, stamp: int, seq: int) -> None:
+                tp = by_suffix[suffix]
+                writer.write_message(tp["name"], schemas[tp["type"]], msg,
+                                     log_time=stamp, publish_time=stamp, sequence=seq)
+
+            put("trajectory", joint_trajectory_msg(period, stamp_ns=start_time_ns),
+                start_time_ns, 0)
+            for i, stamp in enumerate(stamps):
+                put("joint_states", joint_state_msg(stream, i, stamp), stamp, i)
+                put("l_foot_wrench", wrench_msg(stream, i, stamp, "l"), stamp, i)
+                put("r_foot_wrench", wrench_msg(stream, i, stamp, "r"), stamp, i)
+                put("base_odom", odometry_msg(stream, i, stamp), stamp, i)
+            writer.add_metadata("rosbag2", {"serialized_metadata": _dump_yaml(meta)})
+            writer.finish()
+            f.flush()
+            os.fsync(f.fileno())
+        meta_path = tmp / "metadata.yaml"
+        with open(meta_path, "w", encoding="utf-8") as f:
+            f.write(_dump_yaml({"rosbag2_bagfile_information": meta}))
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o755)
+        _fsync_path(tmp)
+        if final.exists() or final.is_symlink():
+            raise FileExistsError(f"bag {final} appeared while writing; not overwriting")
+        os.rename(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    _fsync_path(parent)
+    return final
+
+
+# --------------------------------------------------------------------------- reading
+def bag_files(path: str | os.PathLike) -> list[Path]:
+    """The MCAP files of a bag directory (from its metadata.yaml) or a bare .mcap file."""
+    path = Path(path)
+    if path.is_dir():
+        meta_path = path / "metadata.yaml"
+        if not meta_path.is_file():
+            raise FileNotFoundError(f"{path} is not a rosbag2 bag: no metadata.yaml")
+        info = yaml.safe_load(meta_path.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+        if info.get("storage_identifier") != "mcap":
+            raise ValueError(f"{path}: storage {info.get('storage_identifier')!r} is not mcap")
+        return [path / Path(p).name for p in info["relative_file_paths"]]
+    if path.suffix == ".mcap" and path.is_file():
+        return [path]
+    raise FileNotFoundError(f"{path} is neither a rosbag2 directory nor an .mcap file")
+
+
+def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+    """Yield every message of a bag (directory or bare .mcap) in log-time order as
+    :class:`BagMessage` (topic, log_time_ns, decoded message), decoded by mcap_ros2 from
+    the schemas stored in the bag. ``topics`` restricts to those topic names."""
+    wanted = None if topics is None else set(topics)
+    for file_path in bag_files(path):
+        with open(file_path, "rb") as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            for _schema, channel, message, decoded in reader.iter_decoded_messages(
+                topics=None if wanted is None else sorted(wanted), log_time_order=True
+            ):
+                yield BagMessage(channel.topic, int(message.log_time), decoded)
+
+
+__all__ = [
+    "BagMessage", "DEFAULT_NAMESPACE", "DEFAULT_RATE_HZ", "TOPIC_TYPES", "STREAM_TOPICS",
+    "LATCHED_TOPICS", "STREAM_QOS", "LATCHED_QOS", "qos_profile", "topic_qos",
+    "interface_prefixes", "find_msg_file", "msg_dependencies", "message_definition",
+    "type_description_hash", "validate_bag_name", "topic_name", "write_gait_bag",
+    "bag_files", "read_bag",
+]
