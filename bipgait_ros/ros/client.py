@@ -1,0 +1,75 @@
+"""A one-shot ROS client of ``/bipgait/get_gait`` (behind ``bipgait request``)."""
+from __future__ import annotations
+
+import time
+
+import rclpy
+from rclpy.node import Node
+
+from bipgait_interfaces.srv import GetGait
+
+DEFAULT_SERVICE = "/bipgait/get_gait"
+
+
+class NoAnswer(RuntimeError):
+    """The service did not appear or did not answer in time."""
+
+
+def request_gait(
+    speed: float,
+    recompute: bool = False,
+    timeout: float = 30.0,
+    service: str = DEFAULT_SERVICE,
+    args: list[str] | None = None,
+):
+    """Call ``service`` once and return its ``GetGait.Response``.
+
+    ``timeout`` (s) bounds waiting for the service plus its answer. Raises
+    :class:`NoAnswer` when it runs out. Initialises and shuts down rclpy itself
+    unless it is already initialised.
+    """
+    own_context = not rclpy.ok()
+    if own_context:
+        rclpy.init(args=args)
+    node = Node("bipgait_request")
+    try:
+        client = node.create_client(GetGait, service)
+        deadline = time.monotonic() + timeout
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise NoAnswer(
+                f"service {service} did not appear within {timeout:g} s "
+                "(is bipgait_node running, with the same ROS_DOMAIN_ID and "
+                "ROS_AUTOMATIC_DISCOVERY_RANGE?)")
+        future = client.call_async(GetGait.Request(speed=float(speed), recompute=recompute))
+        rclpy.spin_until_future_complete(
+            node, future, timeout_sec=max(0.0, deadline - time.monotonic()))
+        if not future.done():
+            client.remove_pending_request(future)
+            raise NoAnswer(f"service {service} did not answer within {timeout:g} s")
+        return future.result()
+    finally:
+        node.destroy_node()
+        if own_context:
+            rclpy.try_shutdown()
+
+
+def format_response(response) -> str:
+    """The response as ``field: value`` lines, for people (and grep)."""
+    lines = [
+        f"success: {str(response.success).lower()}",
+        f"message: {response.message}",
+    ]
+    if response.success:
+        for name in ("from_cache", "warm_started"):
+            lines.append(f"{name}: {str(getattr(response, name)).lower()}")
+        lines.append(f"bag_path: {response.bag_path}")
+        for name in ("speed", "step_length", "step_time", "t_ds", "t_ss", "ds_share", "j",
+                     "j_ds", "j_ss", "j_normalized", "energy_per_step", "mean_power",
+                     "energy_per_meter", "peak_normal_force_ratio", "max_violation",
+                     "solve_time_s"):
+            lines.append(f"{name}: {getattr(response, name):.6g}")
+        for joint, torque in zip(response.peak_torque_joints, response.peak_torque):
+            lines.append(f"peak_torque.{joint}: {torque:.6g}")
+        traj = response.trajectory
+        lines.append(f"trajectory: {len(traj.points)} points of {list(traj.joint_names)}")
+    return "\n".join(lines)

@@ -1,0 +1,116 @@
+"""The node's settings as plain data: defaults, checks and where the files are.
+
+The ROS parameters of ``config/bipgait_node.yaml`` map one to one onto
+:class:`ServiceSettings`; the command line can build the same value without ROS.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+PACKAGE = "bipgait_ros"
+ROBOT_FILE_NAME = "bip.yaml"
+
+
+class InvalidSettings(ValueError):
+    """Settings the service cannot run with; ``str()`` says which and what is valid."""
+
+
+@dataclass(frozen=True)
+class ServiceSettings:
+    """What the node is configured with (same names as its ROS parameters).
+
+    Empty strings mean "the default": ``robot_file`` the packaged ``config/bip.yaml``,
+    ``cache_dir`` ``$XDG_CACHE_HOME/bipgait_ros`` (``~/.cache/bipgait_ros``),
+    ``bag_dir`` ``<cache_dir>/bags``. Use the ``resolved_*`` methods for real paths.
+    """
+
+    min_speed: float = 0.1
+    max_speed: float = 2.0
+    robot_file: str = ""
+    cache_dir: str = ""
+    bag_dir: str = ""
+    stream_rate_hz: float = 200.0
+    knots_ds: int = 5
+    knots_ss: int = 9
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    def check(self) -> "ServiceSettings":
+        """Return self if usable, else raise :class:`InvalidSettings`."""
+        for name in ("min_speed", "max_speed", "stream_rate_hz"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise InvalidSettings(f"{name} = {value!r} must be a positive finite number")
+        if self.min_speed > self.max_speed:
+            raise InvalidSettings(
+                f"min_speed = {self.min_speed} is above max_speed = {self.max_speed}; "
+                "min_speed must not exceed max_speed")
+        for name in ("knots_ds", "knots_ss"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise InvalidSettings(f"{name} = {value!r} must be an integer >= 1")
+        return self
+
+    def resolved_robot_file(self) -> Path:
+        return Path(self.robot_file).expanduser() if self.robot_file else packaged_robot_file()
+
+    def resolved_cache_dir(self) -> Path:
+        if self.cache_dir:
+            return Path(self.cache_dir).expanduser()
+        base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+        return Path(base) / PACKAGE
+
+    def resolved_bag_dir(self) -> Path:
+        return Path(self.bag_dir).expanduser() if self.bag_dir else self.resolved_cache_dir() / "bags"
+
+
+def _source_tree() -> Path | None:
+    """The repository this module runs from, if it runs from a source checkout."""
+    root = Path(__file__).resolve().parents[2]
+    manifest = root / "package.xml"
+    if manifest.is_file() and f"<name>{PACKAGE}</name>" in manifest.read_text():
+        return root
+    return None
+
+
+def packaged_config_candidates(name: str) -> list[Path]:
+    """Where a file of ``config/`` may be: source tree, this prefix's share, ament prefixes."""
+    out = []
+    src = _source_tree()
+    if src is not None:
+        out.append(src / "config" / name)
+    out.append(Path(sys.prefix) / "share" / PACKAGE / "config" / name)
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix:
+            out.append(Path(prefix) / "share" / PACKAGE / "config" / name)
+    return out
+
+
+def packaged_config_file(name: str) -> Path:
+    """The first existing ``config/<name>`` of this package; raises FileNotFoundError."""
+    candidates = packaged_config_candidates(name)
+    for path in candidates:
+        if path.is_file():
+            return path
+    raise FileNotFoundError(
+        f"config/{name} of {PACKAGE} not found; looked in: "
+        + ", ".join(str(p) for p in candidates)
+        + " (install the package with scripts/setup.sh, or give the path explicitly)")
+
+
+def packaged_robot_file() -> Path:
+    """The robot file shipped with the package (``config/bip.yaml``)."""
+    return packaged_config_file(ROBOT_FILE_NAME)
+
+
+def load_robot_for(settings: ServiceSettings):
+    """Load and validate the robot the settings name (a ``RobotParams``)."""
+    from bipgait_ros.model import load_robot
+
+    return load_robot(settings.resolved_robot_file())
