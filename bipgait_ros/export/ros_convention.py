@@ -526,11 +526,40 @@ def joint_trajectory_msg(period: RosPeriod, *, stamp_ns: int = 0, frame_id: str 
     }
 
 
+def fill_message(msg, data: dict):
+    """Copy a plain-dict message (as built above) into a generated ROS message object
+    ``msg`` (e.g. ``sensor_msgs.msg.JointState()``) and return it.
+
+    Duck-typed, no rclpy: nested dicts fill the nested message in place; a list of dicts
+    (e.g. JointTrajectory.points) becomes a list of new elements of the type that
+    ``msg.get_fields_and_field_types()`` names (``sequence<pkg/Type>``), imported from
+    ``pkg.msg``; anything else is assigned as is.
+    """
+    import importlib
+    import re
+
+    types = msg.get_fields_and_field_types()
+    for key, value in data.items():
+        if key not in types:
+            raise AttributeError(f"{type(msg).__name__} has no field {key!r}")
+        if isinstance(value, dict):
+            fill_message(getattr(msg, key), value)
+        elif isinstance(value, list) and value and isinstance(value[0], dict):
+            m = re.fullmatch(r"sequence<([A-Za-z0-9_]+)/([A-Za-z0-9_]+)(?:, \d+)?>", types[key])
+            if m is None:
+                raise TypeError(f"field {key!r} of type {types[key]} is not a message sequence")
+            cls = getattr(importlib.import_module(f"{m.group(1)}.msg"), m.group(2))
+            setattr(msg, key, [fill_message(cls(), item) for item in value])
+        else:
+            setattr(msg, key, value)
+    return msg
+
+
 __all__ = [
     "JOINT_NAMES", "ODOM_FRAME", "BASE_FRAME", "L_SOLE_FRAME", "R_SOLE_FRAME",
     "WRENCH_FIELDS", "RosPeriod", "ros_period_from_cycle", "junction_mismatch",
     "sample", "resample", "stream_times", "joint_state_msg", "wrench_msg",
-    "odometry_msg", "joint_trajectory_msg", "time_msg", "seconds_to_ns",
+    "odometry_msg", "joint_trajectory_msg", "fill_message", "time_msg", "seconds_to_ns",
     "paper_relative_angles", "paper_relative_rates", "sole_wrench",
     "base_twist_in_base", "wrap_angle", "DOUBLE_SUPPORT", "SINGLE_SUPPORT",
 ]

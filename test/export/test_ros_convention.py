@@ -250,3 +250,26 @@ def test_bad_cycle_is_refused(cycle):
     object.__setattr__(bad, "t_ss", bad.t_ss + 0.1)
     with pytest.raises(ValueError, match="spans"):
         rc.ros_period_from_cycle(bad)
+
+
+def test_fill_message_builds_real_ros_messages(period):
+    """The plain dicts fill the generated message classes (importable without rclpy)."""
+    sensor_msgs = pytest.importorskip("sensor_msgs.msg")
+    geometry_msgs = pytest.importorskip("geometry_msgs.msg")
+    nav_msgs = pytest.importorskip("nav_msgs.msg")
+    trajectory_msgs = pytest.importorskip("trajectory_msgs.msg")
+    js = rc.fill_message(sensor_msgs.JointState(), rc.joint_state_msg(period, 7, 3_000_000_001))
+    assert list(js.name) == list(rc.JOINT_NAMES)
+    assert (js.header.stamp.sec, js.header.stamp.nanosec) == (3, 1)
+    assert np.allclose(js.position, period.position[7])
+    w = rc.fill_message(geometry_msgs.WrenchStamped(), rc.wrench_msg(period, 7, 0, "r"))
+    assert w.header.frame_id == "r_sole" and w.wrench.force.z == pytest.approx(600.0)
+    od = rc.fill_message(nav_msgs.Odometry(), rc.odometry_msg(period, 7, 0))
+    assert od.child_frame_id == "base_link" and len(od.pose.covariance) == 36
+    tr = rc.fill_message(trajectory_msgs.JointTrajectory(), rc.joint_trajectory_msg(period))
+    assert len(tr.points) == period.n_samples
+    assert type(tr.points[0]).__name__ == "JointTrajectoryPoint"
+    assert tr.points[-1].time_from_start.sec == 1
+    assert np.allclose(tr.points[9].accelerations, period.acceleration[9])
+    with pytest.raises(AttributeError):
+        rc.fill_message(sensor_msgs.JointState(), {"nope": 1})
