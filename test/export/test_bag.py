@@ -15,7 +15,7 @@ from rosbags.interfaces import QosDurability
 from bipgait_ros.export import bag as bagmod
 from bipgait_ros.export import ros_convention as rc
 
-from conftest import STEP_LENGTH  # noqa: E402
+from synthetic_gait import STEP_LENGTH  # noqa: E402
 
 START_NS = 1_700_000_000_123_456_789
 RATE = 200.0

@@ -1,4 +1,4 @@
-"""Paper -> ROS conversion on the synthetic cycle of conftest.py (values known by hand)."""
+"""Paper -> ROS conversion on the synthetic cycle of synthetic_gait.py (values known by hand)."""
 from __future__ import annotations
 
 import math
@@ -9,7 +9,7 @@ import pytest
 from bipgait_ros.export import ros_convention as rc
 from bipgait_ros.gait.cycle import SINGLE_SUPPORT
 
-from conftest import (  # noqa: E402  (test helper module)
+from synthetic_gait import (  # noqa: E402  (test helper module)
     DT, F1_HEEL, F1_TOE_SS, F2_TOE_DS, FOOT2, KNEE1, KNEE2, N, STEP_LENGTH, STEP_TIME,
     T_DS, U0, make_cycle,
 )
