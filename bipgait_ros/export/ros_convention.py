@@ -247,6 +247,8 @@ def _check_cycle(cycle: GaitCycle) -> int:
         got = np.shape(getattr(cycle, name))
         if got != shape:
             raise ValueError(f"GaitCycle.{name} has shape {got}, expected {shape}")
+    if not np.all(np.isin(np.asarray(cycle.phase), (DOUBLE_SUPPORT, SINGLE_SUPPORT))):
+        raise ValueError("GaitCycle.phase must hold only DOUBLE_SUPPORT or SINGLE_SUPPORT")
     dt = np.diff(t)
     if np.any(dt <= 0.0):
         raise ValueError("GaitCycle.t must be strictly increasing")

@@ -250,6 +250,10 @@ def test_bad_cycle_is_refused(cycle):
     object.__setattr__(bad, "t_ss", bad.t_ss + 0.1)
     with pytest.raises(ValueError, match="spans"):
         rc.ros_period_from_cycle(bad)
+    bad = make_cycle()
+    object.__setattr__(bad, "phase", bad.phase + 5)
+    with pytest.raises(ValueError, match="phase"):
+        rc.ros_period_from_cycle(bad)
 
 
 def test_fill_message_builds_real_ros_messages(period):
