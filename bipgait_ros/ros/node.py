@@ -48,10 +48,10 @@ class GaitNode(Node):
         robot = load_robot_for(self.settings)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_gait_srv = self.create_service(GetGait, "~/get_gait", self._on_get_gait)
+        service = self.resolve_service_name(self.get_gait_srv.srv_name)
         self.get_logger().info(
             f"robot {robot.name} from {self.settings.resolved_robot_file()}; serving "
-            f"{self.get_gait_srv.service_name} for speeds {self.settings.min_speed} to "
-            f"{self.settings.max_speed} m/s")
+            f"{service} for speeds {self.settings.min_speed} to {self.settings.max_speed} m/s")
 
     def _read_settings(self, overrides=()) -> ServiceSettings:
         values = {n: self.get_parameter(n).value for n in ServiceSettings.names()}

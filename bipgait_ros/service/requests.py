@@ -34,7 +34,7 @@ def check_speed(speed: float, min_speed: float, max_speed: float) -> float:
         raise InvalidRequest(f"speed {fmt_speed(v)} m/s is not a finite number; {valid}")
     if v <= 0.0:
         raise InvalidRequest(
-            f"speed {fmt_speed(v)} m/s is not positive (the gait walks forward); {valid}")
+            f"speed {fmt_speed(v)} m/s is not positive; {valid}")
     if v < min_speed:
         raise InvalidRequest(f"speed {fmt_speed(v)} m/s is below the minimum speed; {valid}")
     if v > max_speed:

@@ -1,0 +1,70 @@
+"""The bipgait node in its own process, over real (loopback-only) DDS."""
+from __future__ import annotations
+
+import math
+import subprocess
+
+import pytest
+
+VALID_RANGE = "valid speeds are 0.1 to 2.0 m/s"  # config/bipgait_node.yaml
+
+BAD_SPEEDS = [
+    pytest.param(0.0, "not positive", id="zero"),
+    pytest.param(-0.5, "not positive", id="negative"),
+    pytest.param(math.nan, "not a finite number", id="nan"),
+    pytest.param(math.inf, "not a finite number", id="inf"),
+    pytest.param(-math.inf, "not a finite number", id="minus-inf"),
+    pytest.param(0.05, "below the minimum speed", id="below-min"),
+    pytest.param(2.5, "above the maximum speed", id="above-max"),
+]
+
+
+def test_service_answers(call_get_gait):
+    response = call_get_gait(0.4)
+    assert isinstance(response.success, bool)
+    assert response.message
+
+
+@pytest.mark.parametrize("speed, problem", BAD_SPEEDS)
+def test_bad_speed_is_refused_with_reason_and_range(call_get_gait, speed, problem):
+    response = call_get_gait(speed)
+    assert response.success is False
+    assert problem in response.message
+    assert VALID_RANGE in response.message
+    assert response.trajectory.points == []
+    assert response.bag_path == ""
+
+
+def test_valid_speed_says_no_optimiser_yet(call_get_gait):
+    # Change this test when the optimiser lands: then 0.4 m/s must return a gait.
+    response = call_get_gait(0.4)
+    assert response.success is False
+    assert "no optimiser is installed yet" in response.message
+    assert "0.4 m/s" in response.message
+    assert response.trajectory.points == []
+
+
+def test_node_still_serves_after_bad_requests(call_get_gait, bipgait_node):
+    for speed in (0.0, -1.0, math.nan, math.inf, 3.0):
+        assert call_get_gait(speed).success is False
+    assert bipgait_node.popen.poll() is None, bipgait_node.output()
+    response = call_get_gait(1.0)
+    assert "no optimiser is installed yet" in response.message
+
+
+def test_cli_request_prints_the_answer(bipgait_node, ros_env, venv_bin):
+    done = subprocess.run([str(venv_bin / "bipgait"), "request", "--speed", "nan", "--timeout", "20"],
+                          env=ros_env, stdin=subprocess.DEVNULL, capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 1, done.stderr  # answered, not a success
+    assert "success: false" in done.stdout
+    assert f"not a finite number; {VALID_RANGE}" in done.stdout
+
+
+def test_cli_request_without_node_times_out(ros_env, venv_bin):
+    done = subprocess.run([str(venv_bin / "bipgait"), "request", "--speed", "0.4", "--timeout", "1",
+                           "--service", "/nobody/get_gait"],
+                          env=ros_env, stdin=subprocess.DEVNULL, capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 3
+    assert "did not appear within 1 s" in done.stderr
