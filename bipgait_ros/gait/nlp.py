@@ -1,0 +1,308 @@
+"""The step's parametric optimisation problem (paper section 5, eqs. 55-61).
+
+Unknowns (eq. 55): T_DS, T_SS, x_B (eq. 51) and the interior knot values of the
+splined coordinates of each phase; the speed V is a parameter and the step length
+follows from eq. (52), l_s = V (T_DS + T_SS), so that relation holds exactly.
+
+Minimise J = (1 - xi) J_DS + xi J_SS (eq. 58), J_phase = integral of u^T W u (eq. 59),
+by Gauss-Legendre quadrature on every spline interval, subject to every constraint of
+section 4 at several points per spline interval (not only at knots) and, at both phase
+switches, acceleration continuity (eq. 53) plus the vanishing contact forces that make
+torques and forces continuous (MODEL.md). Periodicity with leg swap and the impactless
+transitions hold by construction (``transitions.py``); the DS closure (eq. 10) by the
+choice of splined coordinates (``phases.py``).
+
+The whole problem is one CasADi SX graph, so IPOPT gets exact first and second
+derivatives.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import casadi as ca
+import numpy as np
+
+from bipgait_ros.gait.phases import DS_COORDS, POINT_OUTPUTS, SS_COORDS, Phases, obstacle_height
+from bipgait_ros.gait.splines import ClampedSpline, gauss_legendre_points
+from bipgait_ros.gait.transitions import X_B_NAMES, transition_postures
+from bipgait_ros.model.dynamics import BipedDynamics
+from bipgait_ros.model.robot import RobotParams
+
+ACCEL_SCALE = 10.0
+"""rad/s^2 (and m/s^2): the scale of acceleration-continuity residuals."""
+
+FAMILIES = (
+    "unilaterality",          # eqs. (27)-(28)
+    "friction",               # eqs. (31)-(32)
+    "torque",                 # eq. (30)
+    "joint_bounds",           # eqs. (33)-(34)
+    "obstacle",               # eq. (35)
+    "foot_ground",            # DS: front toe and rear heel above the ground
+    "step_length",            # l_s within bounds (eq. 52 defines it)
+    "acceleration_continuity",  # eq. (53), both switches
+    "switch_forces",          # leaving/arriving foot force zero at the switches
+)
+"""Constraint families reported by verification; the NLP also has "spline_lifting"."""
+
+
+@dataclass(frozen=True)
+class GaitOptions:
+    """Discretisation and solver settings; every field changes the result's identity."""
+
+    knots_ds: int = 5
+    knots_ss: int = 9
+    checks_per_interval: int = 4
+    quadrature_per_interval: int = 3
+    force_split: str = "pinv"
+    tol: float = 1e-8
+    max_iter: int = 3000
+    min_step_length: float = 0.2
+    max_step_length: float = 1.0
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class _Constraints:
+    """Collects g(w) >= lb, <= ub by family, Crocoddyl-style small pieces."""
+
+    def __init__(self):
+        self.exprs, self.lb, self.ub, self.family = [], [], [], []
+
+    def add(self, family: str, expr, lb, ub):
+        expr = ca.vec(expr)
+        n = expr.numel()
+        self.exprs.append(expr)
+        for bounds, value in ((self.lb, lb), (self.ub, ub)):
+            # matrix bounds follow ca.vec's column-major order
+            flat = np.asarray(value, dtype=float).ravel(order="F")
+            bounds.append(np.broadcast_to(flat, (n,)).copy() if flat.size == 1 else flat)
+        self.family += [family] * n
+
+    def stack(self):
+        return ca.vertcat(*self.exprs), np.concatenate(self.lb), np.concatenate(self.ub), np.array(self.family)
+
+
+class GaitNLP:
+    """The NLP for one robot and one set of options; solvable at any speed."""
+
+    def __init__(self, robot: RobotParams, options: GaitOptions = GaitOptions(), dyn: BipedDynamics | None = None):
+        if options.knots_ds < 3 or options.knots_ss < 3:
+            raise ValueError("each phase needs at least 3 knots (one free interior knot)")
+        self.robot = robot
+        self.options = options
+        self.dyn = dyn or BipedDynamics(robot)
+        self.phases = Phases(self.dyn, options.force_split)
+        self.spline_ds = ClampedSpline(options.knots_ds)
+        self.spline_ss = ClampedSpline(options.knots_ss)
+        n_ds_free = (options.knots_ds - 2) * len(DS_COORDS)
+        n_ss_free = (options.knots_ss - 2) * len(SS_COORDS)
+        self.n_w = 2 + len(X_B_NAMES) + n_ds_free + n_ss_free
+        self.slices = {
+            "t_ds": slice(0, 1),
+            "t_ss": slice(1, 2),
+            "x_b": slice(2, 2 + len(X_B_NAMES)),
+            "ds_knots": slice(16, 16 + n_ds_free),
+            "ss_knots": slice(16 + n_ds_free, self.n_w),
+        }
+        self._build()
+
+    # -- spline data from the unknowns ----------------------------------------------
+    def spline_data(self, w, speed):
+        """(P_DS, P_SS, T_DS, T_SS, l_s): knot values and end slopes of both phases."""
+        o = self.options
+        t_ds, t_ss = w[0], w[1]
+        l_s = speed * (t_ds + t_ss)  # eq. (52)
+        x_b = w[self.slices["x_b"]]
+        tp = transition_postures(self.dyn.kin, x_b, l_s)
+        ds_inner = ca.reshape(w[self.slices["ds_knots"]], len(DS_COORDS), o.knots_ds - 2).T
+        ss_inner = ca.reshape(w[self.slices["ss_knots"]], len(SS_COORDS), o.knots_ss - 2).T
+
+        def data(inner, coords, q0, dq0, q1, dq1, duration):
+            # rows: y_0, interior knots, y_end, then the end slopes dq/dtau = T dq/dt
+            def pick(v):
+                return ca.horzcat(*[v[c] for c in coords])
+
+            return ca.vertcat(pick(q0), inner, pick(q1), duration * pick(dq0), duration * pick(dq1))
+
+        p_ds = data(ds_inner, DS_COORDS, tp.q_i, tp.dq_i, tp.q_m, tp.dq_m, t_ds)
+        p_ss = data(ss_inner, SS_COORDS, tp.q_m, tp.dq_m, tp.q_f, tp.dq_f, t_ss)
+        return p_ds, p_ss, t_ds, t_ss, l_s
+
+    def phase_at(self, phase: str, p, duration, l_s, tau):
+        """Evaluate a phase's point function at normalised times tau (symbolic or numeric)."""
+        spline = self.spline_ds if phase == "double_support" else self.spline_ss
+        f = getattr(self.phases, phase)
+        b0, b1, b2 = (ca.DM(spline.basis(tau, d)) for d in (0, 1, 2))
+        qc = ca.mtimes(b0, p).T
+        dqc = ca.mtimes(b1, p).T / duration
+        ddqc = ca.mtimes(b2, p).T / duration**2
+        n = len(np.atleast_1d(tau))
+        out = f.map(n)(qc, dqc, ddqc, ca.repmat(l_s, 1, n))
+        return dict(zip(f.name_out(), out))
+
+    # -- the NLP --------------------------------------------------------------------
+    def _instants(self, knots):
+        """(tau of the path-constraint checks, Gauss nodes, Gauss weights) of a phase."""
+        o = self.options
+        checks = np.linspace(0.0, 1.0, (knots - 1) * o.checks_per_interval + 1)
+        nodes, weights = gauss_legendre_points(knots - 1, o.quadrature_per_interval)
+        return checks, nodes, weights
+
+    def _build(self):
+        r, o = self.robot, self.options
+        # The point functions are SX; the NLP is an MX graph that calls them mapped over
+        # the instants of each phase. The spline values at those instants are lifted
+        # into the unknowns (z = (w, Y_DS, Y_SS), with Y = b(tau) P(w) as equality
+        # constraints), so each instant's torques depend on its own few unknowns and
+        # the constraint Jacobian and Lagrangian Hessian stay sparse and cheap.
+        w_sx, speed_sx = ca.SX.sym("w", self.n_w), ca.SX.sym("speed")
+        self.spline_data_function = ca.Function(
+            "spline_data", [w_sx, speed_sx], list(self.spline_data(w_sx, speed_sx)),
+            ["w", "speed"], ["p_ds", "p_ss", "t_ds", "t_ss", "l_s"],
+        )
+        self.lifted = {}
+        offset = self.n_w
+        for phase, spline, dim in (("double_support", self.spline_ds, len(DS_COORDS)),
+                                   ("single_support", self.spline_ss, len(SS_COORDS))):
+            checks, nodes, weights = self._instants(spline.n_knots)
+            tau = np.concatenate([checks, nodes])
+            basis = np.vstack([spline.basis(tau, d) for d in (0, 1, 2)])  # (3N, n+2)
+            n = len(tau)
+            self.lifted[phase] = dict(slice=slice(offset, offset + 3 * dim * n), dim=dim, n=n,
+                                      n_checks=len(checks), weights=weights, basis=basis)
+            offset += 3 * dim * n
+        self.n_z = offset
+
+        z = ca.SX.sym("z", self.n_z)
+        speed = ca.SX.sym("speed")
+        w = z[: self.n_w]
+        p_ds, p_ss, t_ds, t_ss, l_s = self.spline_data_function(w, speed)
+        g = _Constraints()
+        wmat = ca.DM(self.dyn.W)
+        scale_j = (r.weight * r.leg_length) ** 2  # (M g L)^2, makes J O(1e-2)
+        evaluated, integrals = {}, {}
+        for phase, p, duration in (("double_support", p_ds, t_ds), ("single_support", p_ss, t_ss)):
+            info = self.lifted[phase]
+            dim, n, nc = info["dim"], info["n"], info["n_checks"]
+            y = ca.reshape(z[info["slice"]], 3 * dim, n)
+            spline_values = ca.mtimes(ca.DM(info["basis"]), p)  # rows: q(tau), q'(tau), q''(tau)
+            lifted = ca.vertcat(*[spline_values[k * n:(k + 1) * n, :].T for k in range(3)])
+            g.add("spline_lifting", y - lifted, 0.0, 0.0)
+            out = self._tau_point_function(phase).map(n)(y, ca.repmat(duration, 1, n), ca.repmat(l_s, 1, n))
+            out = dict(zip(POINT_OUTPUTS, out))
+            evaluated[phase] = {k: v[:, :nc] for k, v in out.items()}
+            # Criterion (eqs. 58-59): Gauss-Legendre quadrature on each spline interval.
+            u = out["u"][:, nc:]
+            integrand = ca.sum1(u * ca.mtimes(wmat, u))
+            integrals[phase] = duration * ca.mtimes(integrand, ca.DM(info["weights"]))
+        j_ds, j_ss = integrals["double_support"], integrals["single_support"]
+        j = (1.0 - r.xi) * j_ds + r.xi * j_ss
+
+        ds, ss = evaluated["double_support"], evaluated["single_support"]
+        self._add_path_constraints(g, ds, ss, l_s)
+        self._add_switch_constraints(g, ds, ss)
+        g.add("step_length", l_s, o.min_step_length, o.max_step_length)
+
+        g_expr, self.lbg, self.ubg, self.g_family = g.stack()
+        self.nlp = {"x": z, "p": speed, "f": j / scale_j, "g": g_expr}
+        self.cost_scale = scale_j
+        self.criteria = ca.Function("criteria", [z, speed], [j, j_ds, j_ss], ["z", "speed"], ["J", "J_ds", "J_ss"])
+        self.constraints = ca.Function("constraints", [z, speed], [g_expr])
+        self.lbz, self.ubz = self._variable_bounds()
+
+    def _tau_point_function(self, phase: str):
+        """A phase's point function of (q, dq/dtau, d2q/dtau2) stacked, T and l_s."""
+        f = getattr(self.phases, phase)
+        dim = f.size1_in(0)
+        y = ca.SX.sym("y", 3 * dim)
+        duration, l_s = ca.SX.sym("T"), ca.SX.sym("l_s")
+        out = f(y[:dim], y[dim:2 * dim] / duration, y[2 * dim:] / duration**2, l_s)
+        return ca.Function(phase + "_tau", [y, duration, l_s], list(out))
+
+    def lift(self, w, speed: float) -> np.ndarray:
+        """The full unknown z from the core unknowns w (spline values at the instants)."""
+        w = np.asarray(w, dtype=float).ravel()
+        p_ds, p_ss, *_ = self.spline_data_function(w, speed)
+        z = [w]
+        for phase, p in (("double_support", p_ds), ("single_support", p_ss)):
+            info = self.lifted[phase]
+            n = info["n"]
+            values = info["basis"] @ np.array(p)
+            z.append(np.concatenate([values[k * n:(k + 1) * n, :].T for k in range(3)]).ravel(order="F"))
+        return np.concatenate(z)
+
+    def _add_path_constraints(self, g, ds, ss, l_s):
+        r = self.robot
+        lim = r.limits
+        f = r.friction
+        weight = r.weight
+        u_max = np.array(lim.torque)[:, None]
+        joint_lo = np.array([lim.hip[0], lim.knee[0], lim.ankle[0]] * 2)[:, None]
+        joint_hi = np.array([lim.hip[1], lim.knee[1], lim.ankle[1]] * 2)[:, None]
+        inf = np.inf
+        for phase in (ds, ss):
+            g.add("torque", phase["u"] / u_max, -1.0, 1.0)  # eq. (30)
+            n = phase["joints"].shape[1]
+            g.add("joint_bounds", phase["joints"], np.repeat(joint_lo, n, 1), np.repeat(joint_hi, n, 1))
+
+        # Double support (eqs. 27, 31): rows 0-1 front heel F_F, rows 6-7 rear toe F_R.
+        # F_F(0) = 0 and F_R(T_DS) = 0 are equalities (below), so skip those ends here.
+        forces = ds["forces"] / weight
+        front, rear = forces[0:2, 1:], forces[6:8, :-1]
+        for fx, fy in ((front[0, :], front[1, :]), (rear[0, :], rear[1, :])):
+            g.add("unilaterality", fy, 0.0, inf)
+            g.add("friction", ca.vertcat(f * fy - fx, f * fy + fx), 0.0, inf)
+        feet = ds["feet"]
+        g.add("foot_ground", feet[3, :-1], 0.0, inf)  # front toe B6 (flat at T_DS)
+        g.add("foot_ground", feet[5, 1:], 0.0, inf)   # rear heel A9 (flat at 0)
+
+        # Single support (eqs. 28, 32, 35). At both ends continuity makes one of the
+        # stance forces vanish (MODEL.md), so eq. (28) is imposed inside the phase.
+        forces = ss["forces"] / weight
+        tangential, heel, toe = forces[0, :], forces[1, :], forces[3, :]
+        g.add("unilaterality", ca.vertcat(heel[1:-1], toe[1:-1]), 0.0, inf)
+        normal = heel + toe
+        g.add("friction", ca.vertcat(f * normal - tangential, f * normal + tangential), 0.0, inf)
+        l_f = r.foot_geometry.sole_length
+        feet = ss["feet"]
+        for x_row, y_row, cols in ((4, 5, slice(0, -1)), (6, 7, slice(1, None))):
+            # swing heel A9 (lands at the end), swing toe B9 (leaves at the start)
+            x, y = feet[x_row, cols], feet[y_row, cols]
+            margin = y - obstacle_height(x, l_s, l_f, r.obstacle_height)
+            g.add("obstacle", margin / 0.05, 0.0, inf)
+
+    def _add_switch_constraints(self, g, ds, ss):
+        weight = self.robot.weight
+        ddq_ds, ddq_ss = ds["ddq"], ss["ddq"]
+        # (m): end of DS = start of SS. The front foot stops rotating (ddq6 = 0); the
+        # other angles' accelerations agree; the hip's then agree by kinematics.
+        at_m = [ddq_ds[5, -1]] + [ddq_ds[k, -1] - ddq_ss[k, 0] for k in SS_COORDS]
+        # (i)/(f): start of DS = end of SS with the legs swapped (eqs. 41, 53).
+        swapped_pairs = ((2, 2), (3, 6), (4, 7), (5, 8), (6, 3), (7, 4))
+        at_i = [ddq_ds[8, 0]] + [ddq_ds[a, 0] - ddq_ss[b, -1] for a, b in swapped_pairs]
+        g.add("acceleration_continuity", ca.vertcat(*at_m, *at_i) / ACCEL_SCALE, 0.0, 0.0)
+        # Torque continuity with the pseudo-inverse split: the arriving front heel
+        # carries nothing at (i), the leaving rear toe nothing at (m).
+        g.add("switch_forces", ca.vertcat(ds["forces"][0:2, 0], ds["forces"][6:8, -1]) / weight, 0.0, 0.0)
+
+    def _variable_bounds(self):
+        o = self.options
+        half_pi = np.pi / 2
+        lo = np.full(self.n_z, -np.inf)
+        hi = np.full(self.n_z, np.inf)
+        lo[0], hi[0] = 0.02, 0.8     # T_DS, s
+        lo[1], hi[1] = 0.1, 3.0      # T_SS, s
+        # x_B: postures in a broad anthropomorphic box, rates bounded
+        xb_lo = [half_pi - 0.6, -half_pi - 1.0, -half_pi - 1.6, 0.0,
+                 half_pi - 0.6, -half_pi - 1.0, -half_pi - 1.6, -1.2] + [-4.0] * 6
+        xb_hi = [half_pi + 0.6, -half_pi + 1.2, -half_pi + 0.8, 0.8,
+                 half_pi + 0.6, -half_pi + 1.2, -half_pi + 0.8, 0.0] + [4.0] * 6
+        lo[self.slices["x_b"]], hi[self.slices["x_b"]] = xb_lo, xb_hi
+        box = {2: (half_pi - 0.8, half_pi + 0.8), 5: (-1.2, 1.0), 8: (-1.2, 1.0)}
+        leg = (-half_pi - 1.6, -half_pi + 1.6)
+        for key, coords, knots in (("ds_knots", DS_COORDS, o.knots_ds), ("ss_knots", SS_COORDS, o.knots_ss)):
+            b = np.array([box.get(c, leg) for c in coords])
+            lo[self.slices[key]] = np.tile(b[:, 0], knots - 2)
+            hi[self.slices[key]] = np.tile(b[:, 1], knots - 2)
+        return lo, hi
