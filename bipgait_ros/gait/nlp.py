@@ -28,6 +28,9 @@ from bipgait_ros.gait.transitions import X_B_NAMES, transition_postures
 from bipgait_ros.model.dynamics import BipedDynamics
 from bipgait_ros.model.robot import RobotParams
 
+DENSE_JOINT_CHECKS = 16
+"""Instants per spline interval at which the splined legs' joint bounds are imposed."""
+
 ACCEL_SCALE = 10.0
 """rad/s^2 (and m/s^2): the scale of acceleration-continuity residuals."""
 
@@ -143,11 +146,19 @@ class GaitNLP:
 
     # -- the NLP --------------------------------------------------------------------
     def _instants(self, knots):
-        """(tau of the path-constraint checks, Gauss nodes, Gauss weights) of a phase."""
+        """Instants of a phase, sorted: uniform checks and the Gauss nodes.
+
+        Returns (tau, indices of the Gauss nodes in tau, Gauss weights). Every instant
+        carries the path constraints; the Gauss nodes also carry the criterion.
+        """
         o = self.options
         checks = np.linspace(0.0, 1.0, (knots - 1) * o.checks_per_interval + 1)
         nodes, weights = gauss_legendre_points(knots - 1, o.quadrature_per_interval)
-        return checks, nodes, weights
+        tau = np.concatenate([checks, nodes])
+        order = np.argsort(tau, kind="stable")
+        position = np.empty_like(order)
+        position[order] = np.arange(len(tau))
+        return tau[order], position[len(checks):], weights
 
     def _build(self):
         r, o = self.robot, self.options
@@ -165,12 +176,11 @@ class GaitNLP:
         offset = self.n_w
         for phase, spline, dim in (("double_support", self.spline_ds, len(DS_COORDS)),
                                    ("single_support", self.spline_ss, len(SS_COORDS))):
-            checks, nodes, weights = self._instants(spline.n_knots)
-            tau = np.concatenate([checks, nodes])
+            tau, gauss, weights = self._instants(spline.n_knots)
             basis = np.vstack([spline.basis(tau, d) for d in (0, 1, 2)])  # (3N, n+2)
             n = len(tau)
             self.lifted[phase] = dict(slice=slice(offset, offset + 3 * dim * n), dim=dim, n=n,
-                                      n_checks=len(checks), weights=weights, basis=basis)
+                                      gauss=gauss, weights=weights, basis=basis)
             offset += 3 * dim * n
         self.n_z = offset
 
@@ -184,16 +194,17 @@ class GaitNLP:
         evaluated, integrals = {}, {}
         for phase, p, duration in (("double_support", p_ds, t_ds), ("single_support", p_ss, t_ss)):
             info = self.lifted[phase]
-            dim, n, nc = info["dim"], info["n"], info["n_checks"]
+            dim, n = info["dim"], info["n"]
             y = ca.reshape(z[info["slice"]], 3 * dim, n)
             spline_values = ca.mtimes(ca.DM(info["basis"]), p)  # rows: q(tau), q'(tau), q''(tau)
             lifted = ca.vertcat(*[spline_values[k * n:(k + 1) * n, :].T for k in range(3)])
             g.add("spline_lifting", y - lifted, 0.0, 0.0)
             out = self._tau_point_function(phase).map(n)(y, ca.repmat(duration, 1, n), ca.repmat(l_s, 1, n))
             out = dict(zip(POINT_OUTPUTS, out))
-            evaluated[phase] = {k: v[:, :nc] for k, v in out.items()}
+            evaluated[phase] = out
+            self._add_dense_joint_bounds(g, phase, p)
             # Criterion (eqs. 58-59): Gauss-Legendre quadrature on each spline interval.
-            u = out["u"][:, nc:]
+            u = out["u"][:, list(info["gauss"])]
             integrand = ca.sum1(u * ca.mtimes(wmat, u))
             integrals[phase] = duration * ca.mtimes(integrand, ca.DM(info["weights"]))
         j_ds, j_ss = integrals["double_support"], integrals["single_support"]
@@ -271,6 +282,30 @@ class GaitNLP:
             x, y = feet[x_row, cols], feet[y_row, cols]
             margin = y - obstacle_height(x, l_s, l_f, r.obstacle_height)
             g.add("obstacle", margin / 0.05, 0.0, inf)
+
+    def _add_dense_joint_bounds(self, g, phase: str, p):
+        """Joint bounds (eq. 34) of the splined legs on a dense grid, linear in P.
+
+        Relative angles of splined coordinates are linear in the spline data, so they
+        are checked on DENSE_JOINT_CHECKS instants per interval at almost no cost; the
+        rear leg in double support (placed by inverse kinematics) is checked at the
+        lifted instants only.
+        """
+        lim = self.robot.limits
+        spline = self.spline_ds if phase == "double_support" else self.spline_ss
+        coords = DS_COORDS if phase == "double_support" else SS_COORDS
+        tau = np.linspace(0.0, 1.0, (spline.n_knots - 1) * DENSE_JOINT_CHECKS + 1)
+        q = ca.mtimes(ca.DM(spline.basis(tau)), p)  # (n_tau, len(coords))
+        column = {c: q[:, k] for k, c in enumerate(coords)}
+        foot1 = column.get(5, 0.0)  # the stance foot is flat in single support
+        legs = [(3, 4, foot1)]
+        if phase == "single_support":
+            legs.append((6, 7, column[8]))
+        for thigh, shin, foot in legs:
+            rel = ca.horzcat(column[thigh] - column[2] + np.pi, column[shin] - column[thigh],
+                             foot - column[shin] - np.pi / 2)
+            for k, bounds in enumerate((lim.hip, lim.knee, lim.ankle)):
+                g.add("joint_bounds", rel[:, k], bounds[0], bounds[1])
 
     def _add_switch_constraints(self, g, ds, ss):
         weight = self.robot.weight

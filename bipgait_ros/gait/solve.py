@@ -1,0 +1,192 @@
+"""Solving the step NLP with IPOPT (exact derivatives from CasADi), cold or warm.
+
+The solver object is built once per (robot, options) and reused for every speed: the
+speed is an NLP parameter. Results are deterministic: IPOPT with MUMPS is run with
+fixed options from a deterministic guess.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from bipgait_ros.gait.guess import GuessShape, initial_guess
+from bipgait_ros.gait.nlp import GaitNLP, GaitOptions
+from bipgait_ros.model.robot import RobotParams
+
+IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+@dataclass(frozen=True)
+class Progress:
+    """What a running solve reports once per IPOPT iteration."""
+
+    iteration: int
+    cost: float               # J (eq. 58), N^2 m^2 s
+    constraint_violation: float
+    elapsed_s: float
+
+
+@dataclass
+class SolverReport:
+    name: str
+    status: str
+    success: bool
+    iterations: int
+    solve_time_s: float
+    setup_time_s: float
+    message: str = ""
+
+
+@dataclass
+class GaitSolution:
+    """The unknowns z at the end of a solve, with how they were obtained."""
+
+    speed: float
+    z: np.ndarray
+    report: SolverReport
+    options: GaitOptions
+    initial_guess: str
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def step_length(self) -> float:
+        return float(self.speed * (self.z[0] + self.z[1]))
+
+
+class SolveCancelled(RuntimeError):
+    """The caller asked the running solve to stop."""
+
+
+class _IterationCallback(ca.Callback):
+    """IPOPT's intermediate callback: progress reports and cooperative cancellation."""
+
+    def __init__(self, nlp: GaitNLP):
+        ca.Callback.__init__(self)
+        self.nx, self.ng = nlp.n_z, len(nlp.lbg)
+        self.lbg, self.ubg = nlp.lbg, nlp.ubg
+        self.cost_scale = nlp.cost_scale
+        self.on_progress: Callable[[Progress], None] | None = None
+        self.cancel: threading.Event | None = None
+        self.iteration = 0
+        self.started = time.perf_counter()
+        self.construct("iteration_callback", {})
+
+    def reset(self, on_progress, cancel):
+        self.on_progress, self.cancel = on_progress, cancel
+        self.iteration = 0
+        self.started = time.perf_counter()
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name == "f":
+            return ca.Sparsity.scalar()
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if name in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        self.iteration += 1
+        if self.on_progress is not None:
+            g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
+            violation = float(np.max(np.concatenate([self.lbg - g, g - self.ubg, [0.0]])))
+            cost = float(arg[ca.nlpsol_out().index("f")]) * self.cost_scale
+            self.on_progress(Progress(self.iteration, cost, violation, time.perf_counter() - self.started))
+        stop = self.cancel is not None and self.cancel.is_set()
+        return [1 if stop else 0]
+
+
+class GaitSolver:
+    """IPOPT on a :class:`GaitNLP`; build once, solve many speeds."""
+
+    def __init__(self, robot: RobotParams, options: GaitOptions = GaitOptions(), nlp: GaitNLP | None = None):
+        started = time.perf_counter()
+        self.robot = robot
+        self.options = options
+        self.nlp = nlp or GaitNLP(robot, options)
+        self._callback = _IterationCallback(self.nlp)
+        ipopt = {
+            "print_level": 0,
+            "tol": options.tol,
+            "max_iter": options.max_iter,
+            "mu_strategy": "adaptive",
+            "sb": "yes",
+        }
+        self._solver = ca.nlpsol(
+            "gait", "ipopt", self.nlp.nlp,
+            {"ipopt": ipopt, "print_time": False, "iteration_callback": self._callback},
+        )
+        self._warm_solver = None
+        self.setup_time_s = time.perf_counter() - started
+        self._lock = threading.Lock()
+
+    def cold_guess(self, speed: float, shape: GuessShape = GuessShape()) -> np.ndarray:
+        return self.nlp.lift(initial_guess(self.nlp, speed, shape), speed)
+
+    def solve(
+        self,
+        speed: float,
+        warm_start: GaitSolution | None = None,
+        shape: GuessShape = GuessShape(),
+        on_progress: Callable[[Progress], None] | None = None,
+        cancel: threading.Event | None = None,
+    ) -> GaitSolution:
+        """Solve at ``speed`` from ``warm_start`` (an earlier solution) or a cold guess.
+
+        Raises :class:`SolveCancelled` if ``cancel`` is set during the solve.
+        """
+        if not math.isfinite(speed) or speed <= 0.0:
+            raise ValueError(f"speed must be a positive finite number, got {speed}")
+        if warm_start is not None:
+            if warm_start.options != self.options:
+                raise ValueError("the warm start was solved with other options (knots, split, ...)")
+            z0, origin = self._rescaled_warm_start(warm_start, speed), f"warm start from {warm_start.speed:.3f} m/s"
+        else:
+            z0, origin = self.cold_guess(speed, shape), f"cold guess {shape}"
+        with self._lock:  # one IPOPT run at a time per solver object
+            self._callback.reset(on_progress, cancel)
+            started = time.perf_counter()
+            sol = self._solver(x0=z0, p=speed, lbx=self.nlp.lbz, ubx=self.nlp.ubz,
+                               lbg=self.nlp.lbg, ubg=self.nlp.ubg)
+            elapsed = time.perf_counter() - started
+            stats = self._solver.stats()
+        status = stats["return_status"]
+        if status == "User_Requested_Stop" and cancel is not None and cancel.is_set():
+            raise SolveCancelled(f"solve at {speed} m/s cancelled after {stats['iter_count']} iterations")
+        report = SolverReport(
+            name="ipopt", status=status, success=status in IPOPT_SUCCESS,
+            iterations=int(stats["iter_count"]), solve_time_s=elapsed, setup_time_s=self.setup_time_s,
+        )
+        return GaitSolution(speed, np.array(sol["x"]).ravel(), report, self.options, origin)
+
+    def _rescaled_warm_start(self, warm: GaitSolution, speed: float) -> np.ndarray:
+        """An earlier optimum moved to the new speed: same step length, rescaled times.
+
+        Keeping l_s and the postures while scaling T_DS, T_SS by V_old / V_new keeps
+        eq. (52) and the transition geometry; hip rates scale with the speed.
+        """
+        w = warm.z[: self.nlp.n_w].copy()
+        ratio = warm.speed / speed
+        w[0:2] *= ratio
+        xb = self.nlp.slices["x_b"]
+        w[xb.start + 8: xb.stop] /= ratio
+        return self.nlp.lift(np.clip(w, self.nlp.lbz[: self.nlp.n_w], self.nlp.ubz[: self.nlp.n_w]), speed)
