@@ -90,10 +90,15 @@ else
   say "building bipgait_interfaces with CMake into .venv..."
   rm -f "$ifc_stamp"
   bdir="$repo/build/bipgait_interfaces"
-  run cmake-configure cmake -S bipgait_interfaces -B "$bdir" \
+  rm -rf "$bdir"  # a clean build: no stale CMake cache from an older venv
+  # AMENT_PREFIX_PATH: rosidl finds its type supports through the ament index (works
+  # without it only because the install prefix is the venv). Default build type: -O0
+  # compiles the generated C/C++ about a third faster than Release, and only Python
+  # uses it.
+  run cmake-configure env AMENT_PREFIX_PATH="$venv" cmake -S bipgait_interfaces -B "$bdir" \
     -DCMAKE_INSTALL_PREFIX="$venv" -DCMAKE_PREFIX_PATH="$venv" \
-    -DPython3_EXECUTABLE="$py" -DBUILD_TESTING=OFF -DCMAKE_BUILD_TYPE=Release
-  run cmake-build cmake --build "$bdir" -j "$(nproc)"
+    -DPython3_EXECUTABLE="$py" -DBUILD_TESTING=OFF
+  run cmake-build env AMENT_PREFIX_PATH="$venv" cmake --build "$bdir" -j "$(nproc)"
   run cmake-install cmake --install "$bdir"
   run import-interfaces "$py" -c 'from bipgait_interfaces.srv import GetGait; from bipgait_interfaces.action import ComputeGait'
   echo "$ifc_hash" >"$ifc_stamp"
