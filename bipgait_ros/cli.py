@@ -7,7 +7,8 @@ Subcommands that talk to ROS import rclpy inside their handler only, so that the
 run where ROS is not installed.
 
 Exit codes: 0 done, 1 the request was answered but failed (e.g. an invalid speed),
-2 bad command line, 3 no answer from ROS (service missing or timed out).
+2 bad command line or out-of-range input, 3 no answer from ROS (service missing or
+timed out), 4 infeasible, 5 solver failure, 6 verification failed (``solve``).
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_NO_ANSWER = 3
+EXIT_FOR_FAILURE = {"out_of_range": 2, "infeasible": 4, "solver_failure": 5, "verification_failed": 6}
 
 
 # --- bipgait request ---------------------------------------------------------------
@@ -51,8 +53,95 @@ def run_request(args: argparse.Namespace) -> int:
     return EXIT_OK if response.success else EXIT_FAILED
 
 
+# --- bipgait solve -----------------------------------------------------------------
+def add_solve_parser(subparsers) -> argparse.ArgumentParser:
+    from bipgait_ros.service.settings import ServiceSettings
+
+    defaults = ServiceSettings()
+    p = subparsers.add_parser(
+        "solve",
+        help="compute the optimal periodic step at a speed and write it to a directory",
+        description="Solve the paper's parametric optimisation at one speed (cold start, "
+        "or warm from an earlier output directory), verify it on a 1 kHz grid and write "
+        "gait.json, samples.csv and solution.json into --out. Exit 0 on a verified "
+        "optimum; otherwise a message naming the reason and a non-zero exit "
+        "(2 out of range, 4 infeasible, 5 solver failure, 6 verification failed).")
+    p.add_argument("--speed", type=float, required=True, help="walking speed V, m/s")
+    p.add_argument("--out", required=True, help="output directory (created if needed)")
+    p.add_argument("--knots-ds", type=int, default=defaults.knots_ds,
+                   help=f"spline knots in double support (default {defaults.knots_ds})")
+    p.add_argument("--knots-ss", type=int, default=defaults.knots_ss,
+                   help=f"spline knots in single support (default {defaults.knots_ss})")
+    p.add_argument("--warm-start", metavar="DIR0", help="an earlier output directory to start from")
+    p.add_argument("--robot", help="robot file (default: the packaged config/bip.yaml)")
+    p.add_argument("--max-iter", type=int, default=3000, help="IPOPT iteration limit (default 3000)")
+    p.add_argument("--min-speed", type=float, default=defaults.min_speed,
+                   help=f"lowest accepted speed (default {defaults.min_speed})")
+    p.add_argument("--max-speed", type=float, default=defaults.max_speed,
+                   help=f"highest accepted speed (default {defaults.max_speed})")
+    p.set_defaults(handler=run_solve)
+    return p
+
+
+def run_solve(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from bipgait_ros.export.files import (SolutionFileError, read_solution, write_gait_json,
+                                          write_samples_csv, write_solution)
+    from bipgait_ros.gait.nlp import GaitOptions
+    from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
+    from bipgait_ros.gait.solve import GaitSolver
+    from bipgait_ros.model.robot import RobotConfigError, load_robot
+    from bipgait_ros.service.requests import InvalidRequest, check_speed
+    from bipgait_ros.service.settings import packaged_robot_file
+
+    def fail(reason: str, message: str) -> int:
+        print(f"bipgait solve: {reason.replace('_', ' ')}: {message}", file=sys.stderr)
+        return EXIT_FOR_FAILURE[reason]
+
+    try:
+        speed = check_speed(args.speed, args.min_speed, args.max_speed)
+    except InvalidRequest as exc:
+        return fail("out_of_range", str(exc))
+    for name in ("knots_ds", "knots_ss"):
+        if getattr(args, name) < 3:
+            return fail("out_of_range", f"--{name.replace('_', '-')} {getattr(args, name)}: "
+                        "each phase needs at least 3 knots")
+    try:
+        robot = load_robot(args.robot or packaged_robot_file())
+    except (OSError, RobotConfigError) as exc:
+        print(f"bipgait solve: cannot load the robot file: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    options = GaitOptions(knots_ds=args.knots_ds, knots_ss=args.knots_ss, max_iter=args.max_iter)
+    warm = None
+    if args.warm_start:
+        try:
+            warm = read_solution(Path(args.warm_start) / "solution.json", robot.source_sha256, options)
+        except SolutionFileError as exc:
+            print(f"bipgait solve: cannot warm-start: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    solver = GaitSolver(robot, options)
+    print(f"model set-up {solver.setup_time_s:.2f} s; solving {speed} m/s "
+          f"({'warm from ' + args.warm_start if warm else 'cold start'})", file=sys.stderr)
+    try:
+        result = solve_and_verify(solver, speed, warm_start=warm)
+    except GaitFailure as exc:
+        return fail(exc.reason, str(exc))
+    write_solution(out / "solution.json", result.solution, robot.source_sha256)
+    write_gait_json(out / "gait.json", result.cycle, result.solution)
+    write_samples_csv(out / "samples.csv", result.cycle)
+    f, rep = result.cycle.figures, result.solution.report
+    print(f"verified optimum at {speed} m/s: step {f['step_length']:.3f} m in {f['step_time']:.3f} s "
+          f"(DS {100 * f['ds_share']:.1f} %), J = {f['J']:.1f}, {f['energy_per_meter']:.0f} J/m; "
+          f"IPOPT {rep.iterations} iterations, {rep.solve_time_s:.2f} s; wrote {out}")
+    return EXIT_OK
+
+
 # --- registration ------------------------------------------------------------------
 SUBCOMMANDS = [
+    add_solve_parser,
     add_request_parser,
 ]
 

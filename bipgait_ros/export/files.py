@@ -1,0 +1,123 @@
+"""gait.json, samples.csv and solution.json of a solved step (``bipgait solve``'s output).
+
+* ``gait.json``: the figures (section 6 of the paper), the worst violation per
+  constraint family, the solver's report, the knots and the model file's hash.
+* ``samples.csv``: one step on the uniform 1 kHz grid, both ends included, paper
+  coordinates, SI units (columns: :data:`SAMPLE_COLUMNS`).
+* ``solution.json``: the optimiser's unknowns, to warm-start a later solve
+  (``--warm-start DIR``); loading checks the model hash and the options.
+
+Files are written to a temporary name and renamed, so a reader never sees half a file.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from bipgait_ros.gait.cycle import FORCE_NAMES, GaitCycle
+from bipgait_ros.gait.nlp import GaitOptions
+from bipgait_ros.gait.solve import GaitSolution, SolverReport
+
+SAMPLE_COLUMNS = (
+    ["t", "phase"] + [f"q{i}" for i in range(1, 10)] + [f"dq{i}" for i in range(1, 10)]
+    + [f"ddq{i}" for i in range(1, 10)] + [f"u{i}" for i in range(4, 10)] + list(FORCE_NAMES)
+)
+
+J_NORMALISATION = "J / ((M g L)^2 * step_time): M total mass, g gravity, L hip-to-sole leg length"
+
+
+class SolutionFileError(ValueError):
+    """A solution file that is missing, corrupt or made for another model or options."""
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", newline="") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def gait_summary(cycle: GaitCycle, solution: GaitSolution) -> dict:
+    """The gait.json content."""
+    rep = solution.report
+    out = dict(cycle.figures)
+    out["J_normalization"] = J_NORMALISATION
+    out["max_violation"] = dict(cycle.verification["max_violation"])
+    out["verified"] = bool(cycle.verification["passed"])
+    out["solver"] = {
+        "name": rep.name, "status": rep.status, "iterations": rep.iterations,
+        "solve_time_s": rep.solve_time_s, "initial_guess": solution.initial_guess,
+    }
+    out["model_setup_time_s"] = rep.setup_time_s
+    out["knots"] = {"ds": solution.options.knots_ds, "ss": solution.options.knots_ss}
+    out["options"] = solution.options.as_dict()
+    out["model_sha256"] = cycle.robot.source_sha256
+    out.update(solution.extra)
+    return out
+
+
+def write_gait_json(path: Path, cycle: GaitCycle, solution: GaitSolution) -> None:
+    _atomic_write_text(path, json.dumps(gait_summary(cycle, solution), indent=2, sort_keys=False) + "\n")
+
+
+def samples_table(cycle: GaitCycle) -> np.ndarray:
+    """(N, len(SAMPLE_COLUMNS)) array in SAMPLE_COLUMNS order."""
+    return np.column_stack([cycle.t, cycle.phase, cycle.q, cycle.dq, cycle.ddq, cycle.u, cycle.forces])
+
+
+def write_samples_csv(path: Path, cycle: GaitCycle) -> None:
+
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(SAMPLE_COLUMNS)
+    for row in samples_table(cycle):
+        writer.writerow([f"{row[0]:.6f}", int(row[1])] + [f"{v:.9g}" for v in row[2:]])
+    _atomic_write_text(path, buf.getvalue())
+
+
+def write_solution(path: Path, solution: GaitSolution, model_sha256: str) -> None:
+    data = {
+        "speed": solution.speed,
+        "model_sha256": model_sha256,
+        "options": solution.options.as_dict(),
+        "initial_guess": solution.initial_guess,
+        "solver": solution.report.__dict__,
+        "z": [float(v) for v in solution.z],
+    }
+    _atomic_write_text(path, json.dumps(data) + "\n")
+
+
+def read_solution(path: Path, model_sha256: str, options: GaitOptions) -> GaitSolution:
+    """Load a solution for warm starting; refuse one for another model or options."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+        z = np.asarray(data["z"], dtype=float)
+        speed = float(data["speed"])
+        stored = GaitOptions(**data["options"])
+        report = SolverReport(**data["solver"])
+    except FileNotFoundError as exc:
+        raise SolutionFileError(f"{path}: no such solution file") from exc
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise SolutionFileError(f"{path}: not a readable solution file ({exc})") from exc
+    if data.get("model_sha256") != model_sha256:
+        raise SolutionFileError(f"{path}: solved for another robot model file (hash differs)")
+    if stored != options:
+        raise SolutionFileError(f"{path}: solved with other options {stored}, not {options}")
+    if not (math.isfinite(speed) and speed > 0 and np.all(np.isfinite(z))):
+        raise SolutionFileError(f"{path}: holds non-finite values")
+    return GaitSolution(speed, z, report, stored, str(data.get("initial_guess", "")))

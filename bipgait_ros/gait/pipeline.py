@@ -1,0 +1,71 @@
+"""Solve, verify, classify: one call from a speed to a trusted gait or a named failure.
+
+Used by the command line and by the node's service layer alike, so both say the same
+thing about the same solve.
+"""
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from typing import Callable
+
+from bipgait_ros.gait.cycle import GaitCycle
+from bipgait_ros.gait.guess import GuessShape
+from bipgait_ros.gait.solve import GaitSolution, GaitSolver, Progress, SolveCancelled
+from bipgait_ros.gait.verify import sample_and_verify
+
+INFEASIBLE_STATUSES = ("Infeasible_Problem_Detected", "Restoration_Failed",
+                       "Converged_To_Local_Infeasibility")
+
+
+class GaitFailure(RuntimeError):
+    """No trusted gait. ``reason`` is one of REASONS; ``str()`` says what happened."""
+
+    REASONS = ("out_of_range", "infeasible", "solver_failure", "verification_failed", "cancelled")
+
+    def __init__(self, reason: str, message: str, solution: GaitSolution | None = None,
+                 cycle: GaitCycle | None = None):
+        super().__init__(message)
+        self.reason = reason
+        self.solution = solution
+        self.cycle = cycle
+
+
+@dataclass
+class GaitResult:
+    solution: GaitSolution
+    cycle: GaitCycle
+
+
+def solve_and_verify(
+    solver: GaitSolver,
+    speed: float,
+    warm_start: GaitSolution | None = None,
+    shape: GuessShape = GuessShape(),
+    on_progress: Callable[[Progress], None] | None = None,
+    cancel: threading.Event | None = None,
+) -> GaitResult:
+    """A verified optimum at ``speed``, or :class:`GaitFailure` saying why not."""
+    try:
+        solution = solver.solve(speed, warm_start=warm_start, shape=shape,
+                                on_progress=on_progress, cancel=cancel)
+    except SolveCancelled as exc:
+        raise GaitFailure("cancelled", str(exc)) from exc
+    report = solution.report
+    if not report.success:
+        reason = "infeasible" if report.status in INFEASIBLE_STATUSES else "solver_failure"
+        raise GaitFailure(
+            reason,
+            f"IPOPT did not find a feasible optimum at {speed} m/s: {report.status} after "
+            f"{report.iterations} iterations ({solution.initial_guess})",
+            solution,
+        )
+    cycle = sample_and_verify(solver.nlp, solution)
+    if not cycle.verification["passed"]:
+        raise GaitFailure(
+            "verification_failed",
+            f"the optimum at {speed} m/s violates constraints on the 1 kHz grid: "
+            + "; ".join(cycle.verification["failures"]),
+            solution, cycle,
+        )
+    return GaitResult(solution, cycle)
