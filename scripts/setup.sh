@@ -68,7 +68,9 @@ else
   t=$SECONDS
   say "installing pinned dependencies (requirements.txt; about 850 MB, first time ~1 min)..."
   rm -f "$req_stamp"
-  run pip-deps "$venv/bin/pip" install --no-input --progress-bar off -r requirements.txt
+  # --no-compile: Python byte-compiles on first import instead (saves ~30 s of 850 MB)
+  run pip-deps "$venv/bin/pip" install --no-input --progress-bar off --no-compile \
+    -r requirements.txt
   echo "$req_hash" >"$req_stamp"
   say "dependencies installed ($((SECONDS - t)) s)"
 fi

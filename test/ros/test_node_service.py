@@ -68,3 +68,25 @@ def test_cli_request_without_node_times_out(ros_env, venv_bin):
                           text=True, timeout=60)
     assert done.returncode == 3
     assert "did not appear within 1 s" in done.stderr
+
+
+def test_parameter_change_to_an_invalid_range_is_refused(bipgait_node, ros_node,
+                                                         call_get_gait):
+    import rclpy
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    client = ros_node.create_client(SetParameters, "/bipgait/set_parameters")
+    try:
+        assert client.wait_for_service(timeout_sec=20.0)
+        value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=5.0)
+        future = client.call_async(
+            SetParameters.Request(parameters=[Parameter(name="min_speed", value=value)]))
+        rclpy.spin_until_future_complete(ros_node, future, timeout_sec=20.0)
+        result = future.result().results[0]
+    finally:
+        ros_node.destroy_client(client)
+    assert result.successful is False
+    assert "min_speed" in result.reason and "max_speed" in result.reason
+    # unchanged: the range is still 0.1 to 2.0
+    assert VALID_RANGE in call_get_gait(0.0).message
