@@ -1,0 +1,142 @@
+"""Cold solves at the paper's two speeds through ``bipgait solve`` (issue 4's checks).
+
+Each speed is solved once per session, both in parallel in their own processes; the
+tests then read what the command wrote, as a user would.
+"""
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from bipgait_ros.export.files import SAMPLE_COLUMNS
+from bipgait_ros.model.dynamics import BipedDynamics
+from bipgait_ros.model.robot import load_robot
+from bipgait_ros.service.settings import packaged_robot_file
+
+SPEEDS = (0.4, 1.3)
+FAMILIES = ("unilaterality", "friction", "torque", "joint_bounds", "obstacle", "foot_ground",
+            "closure_drift", "state_jump", "acceleration_jump", "torque_jump", "force_jump", "quadrature")
+
+
+def bipgait(*args):
+    return [sys.executable, "-m", "bipgait_ros.cli", *args]
+
+
+@pytest.fixture(scope="session")
+def solved(tmp_path_factory):
+    root = tmp_path_factory.mktemp("solve")
+    procs = {v: subprocess.Popen(bipgait("solve", "--speed", str(v), "--out", str(root / f"v{v}")),
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for v in SPEEDS}
+    out = {}
+    for v, proc in procs.items():
+        stdout, stderr = proc.communicate(timeout=1500)
+        out[v] = (proc.returncode, stdout, stderr, root / f"v{v}")
+    return out
+
+
+def read_samples(path: Path):
+    with open(path) as f:
+        reader = csv.reader(f)
+        header = next(reader)
+        rows = np.array([[float(x) for x in row] for row in reader])
+    return header, rows
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_cold_solve_is_a_verified_optimum(solved, speed):
+    code, stdout, stderr, out = solved[speed]
+    assert code == 0, stderr
+    assert "verified optimum" in stdout
+    gait = json.loads((out / "gait.json").read_text())
+    for key in ("speed", "step_length", "step_time", "t_ds", "t_ss", "ds_share", "J", "J_ds", "J_ss",
+                "J_normalized", "energy_per_step", "mean_power", "energy_per_meter", "peak_torque",
+                "peak_normal_force_ratio", "max_violation", "solver", "knots", "model_sha256"):
+        assert key in gait, key
+    assert gait["verified"] is True
+    assert gait["speed"] == speed
+    assert gait["step_length"] == pytest.approx(speed * gait["step_time"], rel=1e-9)  # eq. (52)
+    assert gait["step_time"] == pytest.approx(gait["t_ds"] + gait["t_ss"], rel=1e-12)
+    assert gait["J"] == pytest.approx(0.5 * gait["J_ds"] + 0.5 * gait["J_ss"], rel=1e-9)  # eq. (58)
+    assert gait["mean_power"] == pytest.approx(gait["energy_per_step"] / gait["step_time"], rel=1e-9)
+    assert set(FAMILIES) <= set(gait["max_violation"])
+    assert gait["solver"]["status"] == "Solve_Succeeded" and gait["solver"]["iterations"] > 0
+    assert gait["model_sha256"] == load_robot(packaged_robot_file()).source_sha256
+    assert set(gait["peak_torque"]) == {"u4", "u5", "u6", "u7", "u8", "u9"}
+    assert 0.2 <= gait["step_length"] <= 1.0 and 0.0 < gait["ds_share"] < 1.0
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_samples_satisfy_the_equations_of_motion(solved, speed):
+    """Every 1 kHz sample obeys eq. (12) with the model's own dynamics and the written forces."""
+    code, _, stderr, out = solved[speed]
+    assert code == 0, stderr
+    header, rows = read_samples(out / "samples.csv")
+    assert header == list(SAMPLE_COLUMNS)
+    gait = json.loads((out / "gait.json").read_text())
+    t = rows[:, 0]
+    assert t[0] == 0.0 and t[-1] == pytest.approx(gait["step_time"], abs=1e-6)
+    assert np.allclose(np.diff(t), 1e-3, atol=2e-6)  # uniform 1 kHz, both ends included
+    dyn = BipedDynamics(load_robot())
+    kin = dyn.kin
+    import casadi as ca
+
+    q_s = ca.SX.sym("q", 9)
+    jac = ca.Function("contact_jacobians", [q_s], [ca.jacobian(kin.heel(q_s, 1), q_s), ca.jacobian(kin.toe(q_s, 1), q_s),
+                                                   ca.jacobian(kin.heel(q_s, 2), q_s), ca.jacobian(kin.toe(q_s, 2), q_s)])
+    worst = 0.0
+    for row in rows[:: 7]:
+        phase, q, dq, ddq, u, f = row[1], row[2:11], row[11:20], row[20:29], row[29:35], row[35:43]
+        b = np.array(dyn.bias(q, dq, ddq)).ravel()
+        j_h1, j_t1, j_h2, j_t2 = (np.array(j) for j in jac(q))
+        generalised = dyn.D @ u + j_h1.T @ f[0:2] + j_t1.T @ f[2:4] + j_h2.T @ f[4:6] + j_t2.T @ f[6:8]
+        worst = max(worst, np.abs(b - generalised).max() / (1.0 + np.abs(b).max()))
+        if phase == 1:
+            assert np.all(f[4:8] == 0.0)  # the swing foot is in the air
+            assert f[2] == 0.0
+    assert worst < 1e-5
+    # the velocities and accelerations are the time derivatives of the samples
+    dt = np.diff(t).mean()
+    assert np.allclose(np.gradient(rows[:, 2:11], dt, axis=0)[2:-2], rows[2:-2, 11:20], atol=5e-3)
+    # continuity of the torques at the DS -> SS switch on the written grid
+    k = np.argmax(rows[:, 1] == 1)
+    assert np.abs(rows[k, 29:35] - rows[k - 1, 29:35]).max() < 0.05 * np.abs(rows[:, 29:35]).max()
+
+
+def test_warm_start_from_an_output_directory(solved, tmp_path):
+    code, _, stderr, out = solved[0.4]
+    assert code == 0, stderr
+    proc = subprocess.run(bipgait("solve", "--speed", "0.5", "--out", str(tmp_path / "v0.5"),
+                                  "--warm-start", str(out)), capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    gait = json.loads((tmp_path / "v0.5" / "gait.json").read_text())
+    assert "warm start from 0.400" in gait["solver"]["initial_guess"]
+    cold = json.loads((out / "gait.json").read_text())
+    assert gait["solver"]["iterations"] < cold["solver"]["iterations"]
+
+
+def test_out_of_range_speed_is_refused_with_the_valid_range(tmp_path):
+    proc = subprocess.run(bipgait("solve", "--speed", "7", "--out", str(tmp_path / "x")),
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "above the maximum speed" in proc.stderr and "0.1 to 2.0 m/s" in proc.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_infeasible_request_fails_with_a_reason(tmp_path):
+    """Torque limits far too low for a 105 kg robot: no gait exists."""
+    data = yaml.safe_load(packaged_robot_file().read_text())
+    data["limits"]["torque"] = {"hip": 5.0, "knee": 5.0, "ankle": 5.0}
+    robot_file = tmp_path / "weak.yaml"
+    robot_file.write_text(yaml.safe_dump(data))
+    proc = subprocess.run(bipgait("solve", "--speed", "0.4", "--out", str(tmp_path / "weak"),
+                                  "--robot", str(robot_file), "--max-iter", "150"),
+                          capture_output=True, text=True, timeout=900)
+    assert proc.returncode in (4, 5), proc.stderr
+    assert "infeasible" in proc.stderr or "solver failure" in proc.stderr
+    assert not (tmp_path / "weak" / "gait.json").exists()
