@@ -100,13 +100,15 @@ def test_samples_satisfy_the_equations_of_motion(solved, speed):
             assert np.all(f[4:8] == 0.0)  # the swing foot is in the air
             assert f[2] == 0.0
     assert worst < 1e-5
-    # the velocities and accelerations are the time derivatives of the samples (central
-    # differences, error O(dt^2) times the third derivative; judged on each signal's scale)
+    # the velocities and accelerations are the time derivatives of the samples: central
+    # differences inside single support (error O(dt^2) times the third derivative, which
+    # is large in a short double support), judged on each signal's own scale
     dt = np.diff(t).mean()
+    inner = np.flatnonzero(rows[:, 1] == 1)[5:-5]
     for pos, vel in ((slice(2, 11), slice(11, 20)), (slice(11, 20), slice(20, 29))):
-        numeric = np.gradient(rows[:, pos], dt, axis=0)[2:-2]
-        written = rows[2:-2, vel]
-        assert np.allclose(numeric, written, atol=0.02 * np.abs(written).max())
+        numeric = np.gradient(rows[:, pos], dt, axis=0)[inner]
+        written = rows[inner, vel]
+        assert np.allclose(numeric, written, atol=0.01 * np.abs(written).max())
     # continuity of the torques at the DS -> SS switch on the written grid
     k = np.argmax(rows[:, 1] == 1)
     assert np.abs(rows[k, 29:35] - rows[k - 1, 29:35]).max() < 0.05 * np.abs(rows[:, 29:35]).max()
