@@ -5,9 +5,9 @@
 #            bipgait_interfaces built with CMake into it, and this project installed
 #            into it (pip install ., so that its ament index and config files land).
 #   build/   CMake build folder of bipgait_interfaces, setuptools' build folder, logs.
-# Fast on re-run: the pip install of the dependencies runs only when requirements.txt
-# changed, the interface build only when bipgait_interfaces/ changed; the project is
-# reinstalled every time. Writes nothing outside the repo but pip's download cache.
+# Fast on re-run: the pip install of the dependencies runs only when the pins of
+# requirements.txt changed, the interface build only when bipgait_interfaces/ (or the
+# pins) changed; the project is reinstalled every time. Writes nothing outside the repo but pip's download cache.
 # No sudo, nothing to source afterwards. See docs/SETUP.md.
 set -euo pipefail
 
@@ -18,6 +18,11 @@ py="$venv/bin/python"
 logs="$repo/build/logs"
 mkdir -p "$logs"
 start=$SECONDS
+# One set-up at a time per repo (several people or test runs may share it).
+if command -v flock >/dev/null 2>&1; then
+  exec 9>"$repo/build/.setup.lock"
+  flock 9
+fi
 
 say() { echo "setup: $*"; }
 die() { echo "setup: ERROR: $*" >&2; exit 1; }
@@ -61,7 +66,8 @@ fi
 
 # --- 2. pinned dependencies (only when requirements.txt changed) -----------------------
 req_stamp="$venv/.bipgait-requirements.sha256"
-req_hash="$(hash_of requirements.txt)"
+# the pins only: editing a comment re-runs nothing
+req_hash="$(grep -v -E '^[[:space:]]*(#|$)' requirements.txt | sha256sum | cut -d' ' -f1)"
 if [ "$(cat "$req_stamp" 2>/dev/null || true)" = "$req_hash" ]; then
   say "dependencies up to date (requirements.txt unchanged)"
 else
