@@ -79,6 +79,9 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
                    help=f"lowest accepted speed (default {defaults.min_speed})")
     p.add_argument("--max-speed", type=float, default=defaults.max_speed,
                    help=f"highest accepted speed (default {defaults.max_speed})")
+    p.add_argument("--multistart", action="store_true",
+                   help="cold-solve from a grid of guesses (step length x DS share) in parallel "
+                   "processes, keep the best verified optimum, report the spread in gait.json")
     p.set_defaults(handler=run_solve)
     return p
 
@@ -88,6 +91,7 @@ def run_solve(args: argparse.Namespace) -> int:
 
     from bipgait_ros.export.files import (SolutionFileError, read_solution, write_gait_json,
                                           write_samples_csv, write_solution)
+    from bipgait_ros.export.plots import write_plots
     from bipgait_ros.gait.nlp import GaitOptions
     from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
     from bipgait_ros.gait.solve import GaitSolver
@@ -122,16 +126,28 @@ def run_solve(args: argparse.Namespace) -> int:
             return EXIT_USAGE
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    solver = GaitSolver(robot, options)
-    print(f"model set-up {solver.setup_time_s:.2f} s; solving {speed} m/s "
-          f"({'warm from ' + args.warm_start if warm else 'cold start'})", file=sys.stderr)
-    try:
-        result = solve_and_verify(solver, speed, warm_start=warm)
-    except GaitFailure as exc:
-        return fail(exc.reason, str(exc))
+    if args.multistart:
+        from bipgait_ros.gait.multistart import guess_grid, multistart, spread
+
+        robot_file = args.robot or packaged_robot_file()
+        print(f"multi-start at {speed} m/s over {len(guess_grid())} cold guesses", file=sys.stderr)
+        result, rows = multistart(robot_file, options, speed, guess_grid())
+        if result is None:
+            return fail("solver_failure", "no start of the multi-start gave a verified optimum: "
+                        + "; ".join(r["failure"] for r in rows))
+        result.solution.extra["multistart"] = {"spread": spread(rows), "starts": rows}
+    else:
+        solver = GaitSolver(robot, options)
+        print(f"model set-up {solver.setup_time_s:.2f} s; solving {speed} m/s "
+              f"({'warm from ' + args.warm_start if warm else 'cold start'})", file=sys.stderr)
+        try:
+            result = solve_and_verify(solver, speed, warm_start=warm)
+        except GaitFailure as exc:
+            return fail(exc.reason, str(exc))
     write_solution(out / "solution.json", result.solution, robot.source_sha256)
     write_gait_json(out / "gait.json", result.cycle, result.solution)
     write_samples_csv(out / "samples.csv", result.cycle)
+    write_plots(result.cycle, out)
     f, rep = result.cycle.figures, result.solution.report
     print(f"verified optimum at {speed} m/s: step {f['step_length']:.3f} m in {f['step_time']:.3f} s "
           f"(DS {100 * f['ds_share']:.1f} %), J = {f['J']:.1f}, {f['energy_per_meter']:.0f} J/m; "
@@ -139,9 +155,68 @@ def run_solve(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# --- bipgait atlas -----------------------------------------------------------------
+def add_atlas_parser(subparsers) -> argparse.ArgumentParser:
+    from bipgait_ros.service.settings import ServiceSettings
+
+    defaults = ServiceSettings()
+    p = subparsers.add_parser(
+        "atlas",
+        help="solve a sweep of speeds, each warm-started from its neighbour",
+        description="Solve every speed of the sweep (cold at --start-speed, then outward with "
+        "warm starts from the neighbour), write atlas.json (one row per speed) and atlas.png "
+        "(step length, step time, DS share, energy per metre, peak torques against speed).")
+    p.add_argument("--speeds", required=True, help="START:STOP:STEP (inclusive) or a comma list, m/s")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--start-speed", type=float, default=0.8,
+                   help="where the sweep starts cold (default 0.8 m/s, the nearest listed speed)")
+    p.add_argument("--knots-ds", type=int, default=defaults.knots_ds)
+    p.add_argument("--knots-ss", type=int, default=defaults.knots_ss)
+    p.add_argument("--robot", help="robot file (default: the packaged config/bip.yaml)")
+    p.set_defaults(handler=run_atlas)
+    return p
+
+
+def run_atlas(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from bipgait_ros.export.plots import write_atlas_plot
+    from bipgait_ros.gait.atlas import parse_speeds, sweep
+    from bipgait_ros.gait.nlp import GaitOptions
+    from bipgait_ros.gait.solve import GaitSolver
+    from bipgait_ros.model.robot import load_robot
+    from bipgait_ros.service.settings import packaged_robot_file
+
+    try:
+        speeds = parse_speeds(args.speeds)
+    except ValueError as exc:
+        print(f"bipgait atlas: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if not speeds or min(speeds) <= 0:
+        print("bipgait atlas: speeds must be positive", file=sys.stderr)
+        return EXIT_USAGE
+    robot = load_robot(args.robot or packaged_robot_file())
+    solver = GaitSolver(robot, GaitOptions(knots_ds=args.knots_ds, knots_ss=args.knots_ss))
+    atlas = sweep(solver, speeds, args.start_speed, log=lambda m: print(m, file=sys.stderr))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = atlas.rows()
+    feasible = atlas.feasible_range()
+    (out / "atlas.json").write_text(json.dumps({
+        "speeds": speeds, "feasible_range": feasible, "model_sha256": robot.source_sha256,
+        "options": solver.options.as_dict(), "model_setup_time_s": solver.setup_time_s, "rows": rows,
+    }, indent=2) + "\n")
+    write_atlas_plot(rows, out)
+    print(f"atlas of {len(speeds)} speeds: verified {sum(r['verified'] for r in rows)}, "
+          f"feasible range {feasible}; wrote {out}")
+    return EXIT_OK if feasible else EXIT_FAILED
+
+
 # --- registration ------------------------------------------------------------------
 SUBCOMMANDS = [
     add_solve_parser,
+    add_atlas_parser,
     add_request_parser,
 ]
 

@@ -398,3 +398,53 @@ def write_plots(cycle: GaitCycle, out_dir) -> list[Path]:
         _save(torque_figure(cycle, period), out / TORQUE_FILE),
         _save(force_figure(cycle, period), out / FORCE_FILE),
     ]
+
+
+# -- gait atlas -------------------------------------------------------------------------
+ATLAS_FILE = "atlas.png"
+ATLAS_PANELS = (
+    ("step_length", "step length (m)", 1.0),
+    ("step_time", "step time (s)", 1.0),
+    ("ds_share", "double-support share (%)", 100.0),
+    ("energy_per_meter", "energy per metre (J/m)", 1.0),
+)
+
+
+def atlas_figure(rows: list[dict]) -> Figure:
+    """Step length, step time, DS share, energy per metre and peak torques against speed.
+
+    ``rows`` are :meth:`bipgait_ros.gait.atlas.Atlas.rows`; speeds that did not solve are
+    marked with a red cross on every panel's speed axis.
+    """
+    ok = [r for r in rows if r["verified"]]
+    failed = [r["speed"] for r in rows if not r["verified"]]
+    speeds = np.array([r["speed"] for r in ok])
+    fig = Figure(figsize=(10, 11), constrained_layout=True)
+    axes = fig.subplots(len(ATLAS_PANELS) + 1, 1, sharex=True)
+    for ax, (key, label, scale) in zip(axes, ATLAS_PANELS):
+        ax.plot(speeds, [scale * r[key] for r in ok], "o-", color="tab:blue")
+        ax.set_ylabel(label)
+    ax = axes[-1]
+    for k, (name, colour) in enumerate(zip(("u4", "u5", "u6", "u7", "u8", "u9"),
+                                           ("C0", "C1", "C2", "C3", "C4", "C5"))):
+        joint = ("hip", "knee", "ankle")[k % 3] + (" 1" if k < 3 else " 2")
+        ax.plot(speeds, [r["peak_torque"][name] for r in ok], "o-", color=colour, ms=3,
+                label=f"{name} ({joint})")
+    ax.set_ylabel("peak |torque| (N m)")
+    ax.set_xlabel("walking speed (m/s)")
+    ax.legend(ncol=3, fontsize=8)
+    for a in axes:
+        a.grid(True, alpha=0.4)
+        for v in failed:
+            a.plot([v], [a.get_ylim()[0]], "x", color="red", ms=9, mew=2, clip_on=False)
+    title = "Gait atlas: optimal steps against speed"
+    if failed:
+        title += f"  (x: no verified optimum at {', '.join(f'{v:g}' for v in failed)} m/s)"
+    fig.suptitle(title)
+    return fig
+
+
+def write_atlas_plot(rows: list[dict], out_dir) -> Path:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    return _save(atlas_figure(rows), out / ATLAS_FILE)

@@ -1,0 +1,82 @@
+"""Multi-start cold solves: how the local optimum found depends on the initial guess.
+
+The NLP is non-convex and has several local optima (the paper notes it too). A
+multi-start solves from a grid of cold guesses (initial step length x double-support
+share), in parallel processes on the available cores, keeps the best verified optimum
+and reports the spread of all of them. This is a search, not a proof: the best of the
+grid is reported as "best found", never as the global optimum.
+"""
+from __future__ import annotations
+
+import itertools
+import multiprocessing as mp
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict
+
+from bipgait_ros.gait.guess import GuessShape
+from bipgait_ros.gait.nlp import GaitOptions
+from bipgait_ros.gait.pipeline import GaitFailure, GaitResult, solve_and_verify
+from bipgait_ros.gait.solve import GaitSolver
+from bipgait_ros.model.robot import load_robot
+
+DEFAULT_STEP_LENGTHS = (0.35, 0.5, 0.65)
+DEFAULT_DS_SHARES = (0.05, 0.15)
+
+_worker_solver: GaitSolver | None = None
+
+
+def _init_worker(robot_file: str, options: GaitOptions) -> None:
+    global _worker_solver
+    _worker_solver = GaitSolver(load_robot(robot_file), options)
+
+
+def _solve_one(speed: float, shape: GuessShape):
+    """One cold solve in a worker: (shape, GaitResult or None, failure text)."""
+    try:
+        return shape, solve_and_verify(_worker_solver, speed, shape=shape), ""
+    except GaitFailure as exc:
+        return shape, None, f"{exc.reason}: {exc}"
+
+
+def guess_grid(step_lengths=DEFAULT_STEP_LENGTHS, ds_shares=DEFAULT_DS_SHARES) -> list[GuessShape]:
+    return [GuessShape(step_length=ls, ds_share=ds) for ls, ds in itertools.product(step_lengths, ds_shares)]
+
+
+def multistart(robot_file: str, options: GaitOptions, speed: float, shapes: list[GuessShape],
+               workers: int | None = None) -> tuple[GaitResult | None, list[dict]]:
+    """Solve from every shape; return (best verified result or None, one row per start)."""
+    workers = max(1, min(workers or os.cpu_count() or 1, len(shapes)))
+    ctx = mp.get_context("spawn")
+    rows, best = [], None
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                             initargs=(str(robot_file), options)) as pool:
+        for shape, result, failure in pool.map(_solve_one, [speed] * len(shapes), shapes):
+            row = {"guess": asdict(shape), "verified": result is not None}
+            if result is None:
+                row["failure"] = failure
+            else:
+                f, rep = result.cycle.figures, result.solution.report
+                row.update({k: f[k] for k in ("J", "step_length", "step_time", "ds_share", "energy_per_meter")})
+                row.update({"iterations": rep.iterations, "solve_time_s": rep.solve_time_s})
+                if best is None or f["J"] < best.cycle.figures["J"]:
+                    best = result
+            rows.append(row)
+    return best, rows
+
+
+def spread(rows: list[dict]) -> dict:
+    """Summary of the local optima found: count, J range, distinct step lengths."""
+    found = [r for r in rows if r["verified"]]
+    if not found:
+        return {"starts": len(rows), "verified": 0}
+    js = [r["J"] for r in found]
+    return {
+        "starts": len(rows),
+        "verified": len(found),
+        "J_min": min(js),
+        "J_max": max(js),
+        "J_spread_relative": (max(js) - min(js)) / min(js),
+        "step_lengths": sorted({round(r["step_length"], 3) for r in found}),
+        "ds_shares": sorted({round(r["ds_share"], 3) for r in found}),
+    }
