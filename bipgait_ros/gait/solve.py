@@ -21,6 +21,9 @@ from bipgait_ros.model.robot import RobotParams
 
 IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
+WARM_MU_INIT = 1e-6
+"""Initial barrier parameter of a warm start: near the earlier optimum's final mu."""
+
 
 @dataclass(frozen=True)
 class Progress:
@@ -131,11 +134,21 @@ class GaitSolver:
             "mu_strategy": "adaptive",
             "sb": "yes",
         }
-        self._solver = ca.nlpsol(
-            "gait", "ipopt", self.nlp.nlp,
-            {"ipopt": ipopt, "print_time": False, "iteration_callback": self._callback},
+        common = {"print_time": False, "iteration_callback": self._callback}
+        self._solver = ca.nlpsol("gait", "ipopt", self.nlp.nlp, {"ipopt": ipopt, **common})
+        # Warm starts reuse the derivative functions (generating the Lagrangian's
+        # Hessian is most of the setup) and start IPOPT from the earlier optimum's
+        # primal-dual point with a small barrier parameter, so that it is not pushed
+        # back into the interior.
+        derivatives = {k: self._solver.get_function("nlp_" + k) for k in ("grad_f", "jac_g", "hess_l")}
+        warm_ipopt = dict(ipopt, mu_strategy="monotone", mu_init=WARM_MU_INIT, warm_start_init_point="yes",
+                          warm_start_bound_push=1e-9, warm_start_slack_bound_push=1e-9,
+                          warm_start_mult_bound_push=1e-9)
+        self._warm_solver = ca.nlpsol(
+            "gait_warm", "ipopt", self.nlp.nlp,
+            {"ipopt": warm_ipopt, **common, "grad_f": derivatives["grad_f"], "jac_g": derivatives["jac_g"],
+             "hess_lag": derivatives["hess_l"]},
         )
-        self._warm_solver = None
         self.setup_time_s = time.perf_counter() - started
         self._lock = threading.Lock()
 
@@ -156,19 +169,23 @@ class GaitSolver:
         """
         if not math.isfinite(speed) or speed <= 0.0:
             raise ValueError(f"speed must be a positive finite number, got {speed}")
+        solver, multipliers = self._solver, {}
         if warm_start is not None:
             if warm_start.options != self.options:
                 raise ValueError("the warm start was solved with other options (knots, split, ...)")
             z0, origin = self._rescaled_warm_start(warm_start, speed), f"warm start from {warm_start.speed:.3f} m/s"
+            if "lam_g" in warm_start.extra:
+                solver = self._warm_solver
+                multipliers = {"lam_x0": warm_start.extra["lam_x"], "lam_g0": warm_start.extra["lam_g"]}
         else:
             z0, origin = self.cold_guess(speed, shape), f"cold guess {shape}"
         with self._lock:  # one IPOPT run at a time per solver object
             self._callback.reset(on_progress, cancel)
             started = time.perf_counter()
-            sol = self._solver(x0=z0, p=speed, lbx=self.nlp.lbz, ubx=self.nlp.ubz,
-                               lbg=self.nlp.lbg, ubg=self.nlp.ubg)
+            sol = solver(x0=z0, p=speed, lbx=self.nlp.lbz, ubx=self.nlp.ubz,
+                         lbg=self.nlp.lbg, ubg=self.nlp.ubg, **multipliers)
             elapsed = time.perf_counter() - started
-            stats = self._solver.stats()
+            stats = solver.stats()
         status = stats["return_status"]
         if status == "User_Requested_Stop" and cancel is not None and cancel.is_set():
             raise SolveCancelled(f"solve at {speed} m/s cancelled after {stats['iter_count']} iterations")
@@ -176,7 +193,8 @@ class GaitSolver:
             name="ipopt", status=status, success=status in IPOPT_SUCCESS,
             iterations=int(stats["iter_count"]), solve_time_s=elapsed, setup_time_s=self.setup_time_s,
         )
-        return GaitSolution(speed, np.array(sol["x"]).ravel(), report, self.options, origin)
+        multipliers = {k: np.array(sol[k]).ravel() for k in ("lam_x", "lam_g")}
+        return GaitSolution(speed, np.array(sol["x"]).ravel(), report, self.options, origin, multipliers)
 
     def _rescaled_warm_start(self, warm: GaitSolution, speed: float) -> np.ndarray:
         """An earlier optimum moved to the new speed: same step length, rescaled times.

@@ -9,8 +9,9 @@
   stance-foot forces F_O6, F_AB6x, F_A6y, F_B6y.
 
 Only the kinetic and potential energies of the links are hand-written
-(:meth:`BipedDynamics.energies`); mass matrix, Coriolis and gravity terms of every model
-come from :func:`lagrange_terms`, so there is one copy of the dynamics. Like
+(:meth:`BipedDynamics.energies`); mass matrix, Coriolis and gravity terms come from
+:func:`lagrange_terms` and every model's B = M ddq + C + G from :func:`lagrange_bias`,
+both by differentiating the energies, so there is one copy of the dynamics. Like
 Pinocchio's ``Model``, a :class:`BipedDynamics` is built once and holds CasADi
 ``Function`` objects that accept numbers or symbols.
 """
@@ -37,6 +38,18 @@ def lagrange_terms(kinetic, potential, q, dq):
     coriolis = ca.mtimes(ca.jacobian(momentum, q), dq) - ca.gradient(kinetic, q)
     gravity = ca.gradient(potential, q)
     return mass, coriolis, gravity
+
+
+def lagrange_bias(kinetic, potential, q, dq, ddq):
+    """B = M ddq + C + G = d/dt(dT/d dq) - dT/dq + dV/dq (Euler-Lagrange), exactly.
+
+    The same B as :func:`lagrange_terms` gives, taken as directional derivatives of the
+    momentum dT/d dq along (dq, ddq) rather than through the full matrices M and
+    d(M dq)/dq: about a fifth fewer operations in every point function.
+    """
+    momentum = ca.gradient(kinetic, dq)
+    return (ca.jtimes(momentum, q, dq) + ca.jtimes(momentum, dq, ddq)
+            - ca.gradient(kinetic, q) + ca.gradient(potential, q))
 
 
 def input_matrix() -> np.ndarray:
@@ -85,7 +98,7 @@ class BipedDynamics:
 
         kinetic, potential = self.energies(q, dq, LINKS)
         mass, coriolis, gravity = lagrange_terms(kinetic, potential, q, dq)
-        bias = ca.mtimes(mass, ddq) + coriolis + gravity
+        bias = lagrange_bias(kinetic, potential, q, dq, ddq)
         self.mass = ca.Function("mass", [q], [mass])
         self.coriolis = ca.Function("coriolis", [q, dq], [coriolis])
         self.gravity = ca.Function("gravity", [q], [gravity])
@@ -121,18 +134,13 @@ class BipedDynamics:
         j_rear = ca.jacobian(self.kin.toe(q, 2), q)  # J_R = d phi_R / dq
         j_front = ca.jacobian(self.kin.heel(q, 1), q)  # J_F = d phi_F / dq
         a = ca.horzcat(ca.DM(self.D), j_rear.T, j_front.T)  # eq. (15), 9 x 10
-        aat = ca.mtimes(a, a.T)
-        u_pinv = ca.mtimes(a.T, ca.solve(aat, bias))  # eq. (16)
+        u_pinv, null = self._ds_min_norm(ca.horzcat(j_rear.T, j_front.T), bias)  # eq. (16)
         # Torque-optimal point of the solution line u* = u_pinv + lambda n, n spanning
-        # ker A. With the projector P = I - A^+ A = n n^T / |n|^2 and S selecting u,
-        # argmin_lambda u^T W u gives u_pinv - P S^T W S u_pinv / tr(W S P S^T),
-        # free of any choice of n's scale or sign.
-        proj = ca.DM.eye(10) - ca.mtimes(a.T, ca.solve(aat, a))
-        sel = ca.horzcat(ca.DM.eye(6), ca.DM.zeros(6, 4))
+        # ker A: argmin_lambda u^T W u with S selecting u, free of n's scale or sign.
         w = ca.DM(self.W)
-        w_sel = ca.mtimes([sel.T, w, sel])
-        denom = ca.trace(ca.mtimes([w, sel, proj, sel.T]))
-        u_opt = u_pinv - ca.mtimes([proj, w_sel, u_pinv]) / denom
+        null_u = null[0:6]
+        u_opt = u_pinv - null * ca.dot(null_u, ca.mtimes(w, u_pinv[0:6])) / ca.dot(null_u, ca.mtimes(w, null_u))
+        proj = ca.mtimes(null, null.T) / ca.sumsqr(null)  # I - A^+ A, the projector on ker A
         # Closure functions (eq. 10) for a step of length l_s: rear toe at
         # (l_F - l_s, 0), front heel at the origin.
         l_f = self.robot.foot_geometry.sole_length
@@ -148,6 +156,33 @@ class BipedDynamics:
             "closure", [q, l_s], [phi_r, phi_f, j_rear, j_front],
             ["q", "l_s"], ["phi_R", "phi_F", "J_R", "J_F"],
         )
+
+    def _ds_min_norm(self, jc, bias):
+        """u* = A^T (A A^T)^-1 B of eq. (16) without the symbolic 9 x 9 solve.
+
+        A = (D, J_c) with J_c = (J_R^T, J_F^T). The constant D has full column rank and
+        the columns of the constant L below span its left null space, so A x = B splits
+        into L^T J_c F = L^T B (3 equations in the 4 contact forces F) and the unique
+        torques u = D^+ (B - J_c F). The solution set is thus the line
+        x(F_p + lambda m), m spanning ker(L^T J_c), and eq. (16) is its point of minimal
+        norm in R^10. Returns (u*, a vector n spanning ker A).
+        """
+        d = self.D
+        # Rows q1, q2 of D are zero, and every torque acts +u on one angle row and -u
+        # on another, so the angle rows sum to zero.
+        left = np.zeros((9, 3))
+        left[0, 0] = left[1, 1] = 1.0
+        left[2:, 2] = 1.0
+        assert np.allclose(left.T @ d, 0.0) and np.linalg.matrix_rank(d) == 6
+        d_pinv = ca.DM(np.linalg.pinv(d))
+        g = ca.mtimes(ca.DM(left.T), jc)  # 3 x 4
+        rhs = ca.mtimes(ca.DM(left.T), bias)
+        f_p = ca.mtimes(g.T, ca.solve(ca.mtimes(g, g.T), rhs))
+        # ker g by cofactors: m_j = (-1)^j det(g without column j)
+        m = ca.vertcat(*[(-1) ** j * ca.det(g[:, [k for k in range(4) if k != j]]) for j in range(4)])
+        x_p = ca.vertcat(ca.mtimes(d_pinv, bias - ca.mtimes(jc, f_p)), f_p)
+        null = ca.vertcat(-ca.mtimes(d_pinv, ca.mtimes(jc, m)), m)
+        return x_p - null * ca.dot(null, x_p) / ca.sumsqr(null), null
 
     # -- single support: eqs. (19)-(29) --------------------------------------------
     def ss_embedding_expr(self, qs):
@@ -171,8 +206,7 @@ class BipedDynamics:
         kin_u, pot_u = self.energies(qf, dqf, upper)
         energy_upper = ca.Function("energy_upper", [qf, dqf], [kin_u, pot_u])
         kinetic, potential = energy_upper(q, dq)
-        mass_s, coriolis_s, gravity_s = lagrange_terms(kinetic, potential, qs, dqs)
-        bias_s = ca.mtimes(mass_s, ddqs) + coriolis_s + gravity_s
+        bias_s = lagrange_bias(kinetic, potential, qs, dqs, ddqs)
         # Generalised forces of the torques in q*: the virtual work of u on the relative
         # joint angles with q6 fixed gives D* = (rows SS_COORDS of D); it is square
         # and invertible, so u = D*^-1 B* (eq. 26).
@@ -181,8 +215,7 @@ class BipedDynamics:
         # F_O6, the force of the foot on the leg at the ankle (eq. 25): the linear
         # momentum balance of everything above the ankle, i.e. rows q1, q2 of that
         # body's B in flying coordinates.
-        m_u, c_u, g_u = lagrange_terms(kin_u, pot_u, qf, dqf)
-        bias_upper = ca.Function("bias_upper", [qf, dqf, ddqf], [ca.mtimes(m_u, ddqf) + c_u + g_u])
+        bias_upper = ca.Function("bias_upper", [qf, dqf, ddqf], [lagrange_bias(kin_u, pot_u, qf, dqf, ddqf)])
         f_o6 = bias_upper(q, dq, ddq)[0:2]
         # Stance-foot equilibrium (foot static): forces and moment about the heel A,
         # in place of eq. (29) whose u6 sign is opposite to MODEL.md's convention.
@@ -219,6 +252,6 @@ def joint_power_terms(dq, u):
 
 
 __all__ = [
-    "BipedDynamics", "SS_COORDS", "input_matrix", "joint_power_terms", "lagrange_terms",
+    "BipedDynamics", "SS_COORDS", "input_matrix", "joint_power_terms", "lagrange_bias", "lagrange_terms",
     "relative_angle_matrix", "relative_joint_angles", "in_frame",
 ]

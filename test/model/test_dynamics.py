@@ -132,6 +132,16 @@ def test_ds_solutions_satisfy_eq14_and_torque_optimal_is_better(dyn):
             assert v[:6] @ w @ v[:6] >= u_o[:6] @ w @ u_o[:6] - 1e-9
 
 
+def test_ds_pinv_and_null_projector_equal_the_dense_formulas(dyn):
+    """The structured solve is exactly eq. (16): A^T (A A^T)^-1 B, and P = I - A^+ A."""
+    for q, dq, ddq in random_states(30, seed=9):
+        a = arr(dyn.ds_matrix(q))
+        b = arr(dyn.bias(q, dq, ddq))
+        dense = a.T @ np.linalg.solve(a @ a.T, b)
+        assert np.allclose(arr(dyn.ds_pinv(q, dq, ddq)), dense, rtol=0.0, atol=1e-9 * np.abs(dense).max())
+        assert np.allclose(arr(dyn.ds_null(q)), np.eye(10) - np.linalg.pinv(a) @ a, atol=1e-9)
+
+
 def test_ss_reduced_model_equals_flying_model_with_contacts(dyn):
     for q, dq, ddq in random_states(20, seed=7):
         idx = list(SS_COORDS)
