@@ -13,6 +13,7 @@ timed out), 4 infeasible, 5 solver failure, 6 verification failed (``solve``).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 EXIT_OK = 0
@@ -135,7 +136,7 @@ def run_solve(args: argparse.Namespace) -> int:
         if result is None:
             return fail("solver_failure", "no start of the multi-start gave a verified optimum: "
                         + "; ".join(r["failure"] for r in rows))
-        result.solution.extra["multistart"] = {"spread": spread(rows), "starts": rows}
+        result.solution.notes["multistart"] = {"spread": spread(rows), "starts": rows}
     else:
         solver = GaitSolver(robot, options)
         print(f"model set-up {solver.setup_time_s:.2f} s; solving {speed} m/s "
@@ -239,7 +240,19 @@ def split_ros_args(argv: list[str]) -> tuple[list[str], list[str] | None]:
     return argv[:i], ["bipgait", *argv[i:]]
 
 
+def single_threaded_linear_algebra() -> None:
+    """One BLAS/OpenMP thread unless the user chose otherwise.
+
+    IPOPT's sparse factorisations are small; on a shared 2-core machine extra threads
+    only compete (measured: 95 -> 67 ms of IPOPT time per iteration). Must run before
+    numpy or CasADi load their BLAS, hence here and not at import of the maths.
+    """
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(name, "1")
+
+
 def main(argv: list[str] | None = None) -> int:
+    single_threaded_linear_algebra()
     ours, ros_args = split_ros_args(list(sys.argv[1:] if argv is None else argv))
     args = build_parser().parse_args(ours)
     args.ros_args = ros_args

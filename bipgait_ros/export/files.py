@@ -66,7 +66,7 @@ def gait_summary(cycle: GaitCycle, solution: GaitSolution) -> dict:
     out["knots"] = {"ds": solution.options.knots_ds, "ss": solution.options.knots_ss}
     out["options"] = solution.options.as_dict()
     out["model_sha256"] = cycle.robot.source_sha256
-    out.update(solution.extra)
+    out.update(solution.notes)
     return out
 
 
@@ -98,6 +98,9 @@ def write_solution(path: Path, solution: GaitSolution, model_sha256: str) -> Non
         "solver": solution.report.__dict__,
         "z": [float(v) for v in solution.z],
     }
+    if solution.lam_x is not None and solution.lam_g is not None:
+        data["lam_x"] = [float(v) for v in solution.lam_x]
+        data["lam_g"] = [float(v) for v in solution.lam_g]
     _atomic_write_text(path, json.dumps(data) + "\n")
 
 
@@ -118,6 +121,7 @@ def read_solution(path: Path, model_sha256: str, options: GaitOptions) -> GaitSo
         raise SolutionFileError(f"{path}: solved for another robot model file (hash differs)")
     if stored != options:
         raise SolutionFileError(f"{path}: solved with other options {stored}, not {options}")
-    if not (math.isfinite(speed) and speed > 0 and np.all(np.isfinite(z))):
+    lam = {k: np.asarray(data[k], dtype=float) for k in ("lam_x", "lam_g") if k in data}
+    if not (math.isfinite(speed) and speed > 0 and all(np.all(np.isfinite(v)) for v in (z, *lam.values()))):
         raise SolutionFileError(f"{path}: holds non-finite values")
-    return GaitSolution(speed, z, report, stored, str(data.get("initial_guess", "")))
+    return GaitSolution(speed, z, report, stored, str(data.get("initial_guess", "")), **lam)

@@ -54,7 +54,10 @@ class GaitOptions:
 
     knots_ds: int = 5
     knots_ss: int = 9
-    checks_per_interval: int = 4
+    # Uniform path-constraint instants per spline interval (besides the Gauss nodes).
+    # Double support is short and its weight transfer fast, so it is checked densely.
+    checks_per_interval_ds: int = 16
+    checks_per_interval_ss: int = 4
     quadrature_per_interval: int = 3
     force_split: str = "pinv"
     tol: float = 1e-8
@@ -145,14 +148,14 @@ class GaitNLP:
         return dict(zip(f.name_out(), out))
 
     # -- the NLP --------------------------------------------------------------------
-    def _instants(self, knots):
+    def _instants(self, knots, checks_per_interval):
         """Instants of a phase, sorted: uniform checks and the Gauss nodes.
 
         Returns (tau, indices of the Gauss nodes in tau, Gauss weights). Every instant
         carries the path constraints; the Gauss nodes also carry the criterion.
         """
         o = self.options
-        checks = np.linspace(0.0, 1.0, (knots - 1) * o.checks_per_interval + 1)
+        checks = np.linspace(0.0, 1.0, (knots - 1) * checks_per_interval + 1)
         nodes, weights = gauss_legendre_points(knots - 1, o.quadrature_per_interval)
         tau = np.concatenate([checks, nodes])
         order = np.argsort(tau, kind="stable")
@@ -174,9 +177,10 @@ class GaitNLP:
         )
         self.lifted = {}
         offset = self.n_w
-        for phase, spline, dim in (("double_support", self.spline_ds, len(DS_COORDS)),
-                                   ("single_support", self.spline_ss, len(SS_COORDS))):
-            tau, gauss, weights = self._instants(spline.n_knots)
+        for phase, spline, dim, checks in (
+                ("double_support", self.spline_ds, len(DS_COORDS), o.checks_per_interval_ds),
+                ("single_support", self.spline_ss, len(SS_COORDS), o.checks_per_interval_ss)):
+            tau, gauss, weights = self._instants(spline.n_knots, checks)
             basis = np.vstack([spline.basis(tau, d) for d in (0, 1, 2)])  # (3N, n+2)
             n = len(tau)
             self.lifted[phase] = dict(slice=slice(offset, offset + 3 * dim * n), dim=dim, n=n,

@@ -55,7 +55,9 @@ class GaitSolution:
     report: SolverReport
     options: GaitOptions
     initial_guess: str
-    extra: dict = field(default_factory=dict)
+    lam_x: np.ndarray | None = None   # IPOPT's multipliers, for warm starts
+    lam_g: np.ndarray | None = None
+    notes: dict = field(default_factory=dict)  # JSON-safe facts for gait.json (multi-start spread)
 
     @property
     def step_length(self) -> float:
@@ -171,12 +173,12 @@ class GaitSolver:
             raise ValueError(f"speed must be a positive finite number, got {speed}")
         solver, multipliers = self._solver, {}
         if warm_start is not None:
-            if warm_start.options != self.options:
+            if warm_start.options != self.options or len(warm_start.z) != self.nlp.n_z:
                 raise ValueError("the warm start was solved with other options (knots, split, ...)")
             z0, origin = self._rescaled_warm_start(warm_start, speed), f"warm start from {warm_start.speed:.3f} m/s"
-            if "lam_g" in warm_start.extra:
+            if warm_start.lam_g is not None and warm_start.lam_x is not None:
                 solver = self._warm_solver
-                multipliers = {"lam_x0": warm_start.extra["lam_x"], "lam_g0": warm_start.extra["lam_g"]}
+                multipliers = {"lam_x0": warm_start.lam_x, "lam_g0": warm_start.lam_g}
         else:
             z0, origin = self.cold_guess(speed, shape), f"cold guess {shape}"
         with self._lock:  # one IPOPT run at a time per solver object
@@ -193,8 +195,8 @@ class GaitSolver:
             name="ipopt", status=status, success=status in IPOPT_SUCCESS,
             iterations=int(stats["iter_count"]), solve_time_s=elapsed, setup_time_s=self.setup_time_s,
         )
-        multipliers = {k: np.array(sol[k]).ravel() for k in ("lam_x", "lam_g")}
-        return GaitSolution(speed, np.array(sol["x"]).ravel(), report, self.options, origin, multipliers)
+        return GaitSolution(speed, np.array(sol["x"]).ravel(), report, self.options, origin,
+                            lam_x=np.array(sol["lam_x"]).ravel(), lam_g=np.array(sol["lam_g"]).ravel())
 
     def _rescaled_warm_start(self, warm: GaitSolution, speed: float) -> np.ndarray:
         """An earlier optimum moved to the new speed: same step length, rescaled times.
