@@ -3,11 +3,23 @@ from __future__ import annotations
 
 import math
 
+from trajectory_msgs.msg import JointTrajectory
+
+from bipgait_ros.export.ros_convention import fill_message, joint_trajectory_msg
 from bipgait_ros.service.answer import GaitAnswer
 
 
-def fill_get_gait_response(answer: GaitAnswer, response):
-    """Copy ``answer`` into a ``GetGait.Response`` (or ``ComputeGait.Result``)."""
+def trajectory_message(period) -> JointTrajectory:
+    """The whole period as a JointTrajectory (export.ros_convention's layout)."""
+    return fill_message(JointTrajectory(), joint_trajectory_msg(period))
+
+
+def fill_get_gait_response(answer: GaitAnswer, response, trajectory=None):
+    """Copy ``answer`` into a ``GetGait.Response`` (or ``ComputeGait.Result``).
+
+    ``trajectory``: a prebuilt JointTrajectory of ``answer.period`` (the node caches
+    them); built here when None and the answer has a period.
+    """
     response.success = bool(answer.success)
     response.message = answer.message
     response.from_cache = bool(answer.from_cache)
@@ -19,6 +31,6 @@ def fill_get_gait_response(answer: GaitAnswer, response):
             setattr(response, name, float(value))
     response.peak_torque_joints = list(answer.peak_torque)
     response.peak_torque = [float(v) for v in answer.peak_torque.values()]
-    # answer.cycle -> response.trajectory comes with the optimiser (ROS.md: the whole
-    # period, positions/velocities/accelerations/effort from the splines).
+    if answer.success and answer.period is not None:
+        response.trajectory = trajectory if trajectory is not None else trajectory_message(answer.period)
     return response

@@ -1,26 +1,46 @@
-"""The ``bipgait`` node: serves optimal gaits at ``~/get_gait``.
+"""The ``bipgait`` node: serves optimal gaits, streams and records them.
 
-Like the rclpy examples' minimal nodes, the class only wires ROS to library calls
-(:mod:`bipgait_ros.service`); the checks and the maths live there.
+Interfaces (ROS.md): ``~/get_gait`` (GetGait), ``~/compute_gait`` (ComputeGait action,
+feedback twice a second, cancellation), ``~/start_stream`` / ``~/stop_stream``
+(std_srvs/Trigger), the streamed ``~/joint_states``, ``~/l_foot_wrench``,
+``~/r_foot_wrench``, ``~/base_odom`` and the latched ``~/trajectory``.
+
+Like the rclpy examples' minimal nodes, the class only wires ROS to
+:class:`bipgait_ros.service.gait_service.GaitService`, which holds the checks, the cache,
+the solver processes and the recordings. Callbacks run on a MultiThreadedExecutor in
+one reentrant group: cached answers and cancel requests are served while solves run
+(in worker processes, so the GIL stays free).
 
 Run: ``bipgait_node [--ros-args --params-file config/bipgait_node.yaml]``.
 """
 from __future__ import annotations
 
+import logging
 import sys
+import threading
+import time
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.exceptions import ParameterException, ParameterUninitializedException
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_srvs.srv import Trigger
 
+from bipgait_interfaces.action import ComputeGait
 from bipgait_interfaces.srv import GetGait
-from bipgait_ros.ros.messages import fill_get_gait_response
-from bipgait_ros.service import InvalidSettings, ServiceSettings, answer_gait_request
-from bipgait_ros.service.settings import load_robot_for
+from bipgait_ros.ros.messages import fill_get_gait_response, trajectory_message
+from bipgait_ros.ros.streamer import GaitStreamer
+from bipgait_ros.service import InvalidSettings, ServiceSettings
+from bipgait_ros.service.gait_service import GaitService
 
 NODE_NAME = "bipgait"
+EXECUTOR_THREADS = 24
+"""Executor threads: each request waiting for a solve holds one (cached answers don't)."""
+FEEDBACK_PERIOD_S = 0.5
 
 PARAMETER_HELP = {
     "min_speed": "slowest speed served, m/s",
@@ -28,61 +48,219 @@ PARAMETER_HELP = {
     "robot_file": 'robot YAML file; "" = the packaged config/bip.yaml',
     "cache_dir": 'solved gaits; "" = $XDG_CACHE_HOME/bipgait_ros',
     "bag_dir": 'rosbag2 recordings; "" = <cache_dir>/bags',
-    "stream_rate_hz": "rate of the streamed references, Hz",
+    "stream_rate_hz": "rate of the streamed references and of the recorded bags, Hz",
     "knots_ds": "spline knots of the double-support phase",
     "knots_ss": "spline knots of the single-support phase",
+    "max_iter": "IPOPT iteration limit",
+    "solver_workers": "solver processes (each solves one speed at a time)",
+    "prewarm_speeds": "speeds solved in the background at start-up, m/s",
+    "stream_on_success": "start streaming a gait as soon as a request served it",
+    "bag_periods": "gait periods recorded in each bag",
 }
+
+_LEVELS = {logging.DEBUG: "debug", logging.INFO: "info", logging.WARNING: "warning",
+           logging.ERROR: "error", logging.CRITICAL: "fatal"}
+
+
+class _GoalCancel:
+    """``is_set()`` of a goal's cancel request, for GaitService.get_gait(cancel=...)."""
+
+    def __init__(self, goal_handle):
+        self.goal_handle = goal_handle
+
+    def is_set(self) -> bool:
+        return bool(self.goal_handle.is_cancel_requested)
 
 
 class GaitNode(Node):
-    """Declares the parameters and offers ``~/get_gait``."""
+    """Declares the parameters and wires the interfaces to a GaitService."""
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs):
         super().__init__(node_name, **kwargs)
         defaults = ServiceSettings()
         for name in ServiceSettings.names():
-            self.declare_parameter(
-                name, getattr(defaults, name),
-                ParameterDescriptor(description=PARAMETER_HELP.get(name, "")))
+            descriptor = ParameterDescriptor(description=PARAMETER_HELP.get(name, ""),
+                                             read_only=name in ServiceSettings.READ_ONLY)
+            if name == "prewarm_speeds":  # an empty list has no type: declare the type
+                descriptor.type = ParameterType.PARAMETER_DOUBLE_ARRAY
+                self.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, descriptor)
+            else:
+                self.declare_parameter(name, getattr(defaults, name), descriptor)
         self.settings = self._read_settings().check()
-        robot = load_robot_for(self.settings)
+        self.service = GaitService(self.settings, log=self._log)
+        self.robot = self.service.robot
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.get_gait_srv = self.create_service(GetGait, "~/get_gait", self._on_get_gait)
+        group = ReentrantCallbackGroup()
+        self._trajectories: dict[int, object] = {}
+        self._traj_lock = threading.Lock()
+        self.streamer = GaitStreamer(self, self.settings.stream_rate_hz)
+        self._streaming_key = None
+        self._last_served = None
+        self.get_gait_srv = self.create_service(GetGait, "~/get_gait", self._on_get_gait,
+                                                callback_group=group)
+        self.start_stream_srv = self.create_service(Trigger, "~/start_stream",
+                                                    self._on_start_stream, callback_group=group)
+        self.stop_stream_srv = self.create_service(Trigger, "~/stop_stream",
+                                                   self._on_stop_stream, callback_group=group)
+        self.action_server = ActionServer(
+            self, ComputeGait, "~/compute_gait", execute_callback=self._execute_compute_gait,
+            goal_callback=lambda goal: GoalResponse.ACCEPT,
+            cancel_callback=lambda goal_handle: CancelResponse.ACCEPT,
+            callback_group=group)
+        self.service.start_prewarm()
         service = self.resolve_service_name(self.get_gait_srv.srv_name)
         self.get_logger().info(
-            f"robot {robot.name} from {self.settings.resolved_robot_file()}; serving "
-            f"{service} for speeds {self.settings.min_speed} to {self.settings.max_speed} m/s")
+            f"robot {self.robot.name} from {self.settings.resolved_robot_file()}; cache "
+            f"{self.service.cache_dir} ({len(self.service.cached_speeds())} gaits), bags "
+            f"{self.service.bag_dir}; serving {service} for speeds {self.settings.min_speed} "
+            f"to {self.settings.max_speed} m/s")
 
+    # ----------------------------------------------------------------- parameters
     def _read_settings(self, overrides=()) -> ServiceSettings:
-        values = {n: self.get_parameter(n).value for n in ServiceSettings.names()}
+        values = {}
+        for n in ServiceSettings.names():
+            try:
+                values[n] = self.get_parameter(n).value
+            except ParameterUninitializedException:
+                values[n] = getattr(ServiceSettings(), n)
         values.update({p.name: p.value for p in overrides if p.name in values})
+        if values["prewarm_speeds"] is None:
+            values["prewarm_speeds"] = ()
+        values["prewarm_speeds"] = tuple(float(v) for v in values["prewarm_speeds"])
         return ServiceSettings(**values)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         try:
-            self.settings = self._read_settings(params).check()
-        except InvalidSettings as exc:
+            settings = self._read_settings(params).check()
+            if hasattr(self, "service"):
+                self.service.update_settings(settings)
+        except (InvalidSettings, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        self.settings = settings
         return SetParametersResult(successful=True)
+
+    def _log(self, level: int, message: str) -> None:
+        getattr(self.get_logger(), _LEVELS.get(level, "info"))(message)
+
+    # ----------------------------------------------------------------- answers
+    def _trajectory_of(self, answer):
+        """The answer's JointTrajectory, built once per gait."""
+        mm = answer.key.mm_per_s
+        with self._traj_lock:
+            cached = self._trajectories.get(mm)
+            if cached is not None and cached[0] is answer.period:
+                return cached[1]
+        msg = trajectory_message(answer.period)
+        with self._traj_lock:
+            self._trajectories[mm] = (answer.period, msg)
+        return msg
+
+    def _served(self, answer):
+        """Fill-in shared by the service and the action: trajectory, stream."""
+        if not answer.success:
+            return None
+        traj = self._trajectory_of(answer)
+        self._last_served = (answer.key, answer.period, traj)
+        if self.settings.stream_on_success and (
+                self._streaming_key != answer.key or not self.streamer.streaming):
+            self._streaming_key = answer.key
+            self.streamer.play(answer.period, traj, rate_hz=self.settings.stream_rate_hz)
+        return traj
 
     def _on_get_gait(self, request, response):
         try:
-            answer = answer_gait_request(request.speed, request.recompute, self.settings)
-        except Exception as exc:  # keep serving whatever a solve does
+            answer = self.service.get_gait(request.speed, request.recompute)
+            traj = self._served(answer)
+        except Exception as exc:  # keep serving whatever a request does
             self.get_logger().error(f"get_gait at speed {request.speed}: {exc!r}")
             response.success = False
             response.message = f"internal error while computing the gait: {exc}"
             return response
         self.get_logger().info(
             f"get_gait speed={request.speed} -> success={answer.success}: {answer.message}")
-        return fill_get_gait_response(answer, response)
+        return fill_get_gait_response(answer, response, traj)
+
+    def _execute_compute_gait(self, goal_handle):
+        request = goal_handle.request
+        result = ComputeGait.Result()
+        started = time.monotonic()
+        state = {"progress": None, "answer": None, "error": None}
+        done = threading.Event()
+
+        def work():
+            try:
+                state["answer"] = self.service.get_gait(
+                    request.speed, request.recompute,
+                    on_progress=lambda p: state.__setitem__("progress", p),
+                    cancel=_GoalCancel(goal_handle))
+            except Exception as exc:  # noqa: BLE001
+                state["error"] = exc
+            finally:
+                done.set()
+
+        threading.Thread(target=work, name="bipgait-goal", daemon=True).start()
+        while not done.wait(FEEDBACK_PERIOD_S):
+            p = state["progress"]
+            fb = ComputeGait.Feedback(stage="solving" if p else "queued",
+                                      elapsed_s=time.monotonic() - started)
+            if p is not None:
+                fb.iteration, fb.cost = int(p.iteration), float(p.cost)
+                fb.constraint_violation = float(p.constraint_violation)
+            goal_handle.publish_feedback(fb)
+        answer = state["answer"]
+        if state["error"] is not None or answer is None:
+            self.get_logger().error(f"compute_gait at {request.speed}: {state['error']!r}")
+            result.success = False
+            result.message = f"internal error while computing the gait: {state['error']}"
+            goal_handle.abort()
+            return result
+        try:
+            traj = self._served(answer)
+        except Exception as exc:  # noqa: BLE001
+            self.get_logger().error(f"compute_gait streaming: {exc!r}")
+            traj = None
+        fill_get_gait_response(answer, result, traj)
+        self.get_logger().info(
+            f"compute_gait speed={request.speed} -> success={answer.success}: {answer.message}")
+        if answer.success:
+            goal_handle.succeed()
+        elif answer.reason == "cancelled" and goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        else:
+            goal_handle.abort()
+        return result
+
+    # ----------------------------------------------------------------- streaming
+    def _on_start_stream(self, request, response):
+        if self._last_served is None:
+            response.success = False
+            response.message = "no gait served yet: request one with ~/get_gait or ~/compute_gait"
+            return response
+        key, period, traj = self._last_served
+        self._streaming_key = key
+        self.streamer.play(period, traj, rate_hz=self.settings.stream_rate_hz)
+        response.success = True
+        response.message = (f"streaming the gait at {key.speed:.3f} m/s at "
+                            f"{self.settings.stream_rate_hz:g} Hz")
+        return response
+
+    def _on_stop_stream(self, request, response):
+        was = self.streamer.stop()
+        response.success = True
+        response.message = "stream stopped" if was else "was not streaming"
+        return response
+
+    def destroy_node(self):
+        self.streamer.stop()
+        self.service.close()
+        return super().destroy_node()
 
 
 def main(args=None) -> int:
     """Console script ``bipgait_node``. Exits 0 on SIGINT/SIGTERM, 2 on bad settings."""
     rclpy.init(args=args)  # keeps rclpy's own SIGINT/SIGTERM handlers
     node = None
-    executor = SingleThreadedExecutor()
+    executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
     try:
         try:
             node = GaitNode()
@@ -95,9 +273,9 @@ def main(args=None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        executor.shutdown()
         if node is not None:
             node.destroy_node()
+        executor.shutdown(timeout_sec=2.0)
         rclpy.try_shutdown()
     return 0
 

@@ -36,6 +36,16 @@ class ServiceSettings:
     stream_rate_hz: float = 200.0
     knots_ds: int = 5
     knots_ss: int = 9
+    max_iter: int = 3000
+    solver_workers: int = 1
+    prewarm_speeds: tuple = ()
+    stream_on_success: bool = True
+    bag_periods: int = 1
+
+    # Parameters that define the solver, files or worker processes: fixed at start-up
+    # (ROS read_only); the others may change while the node runs.
+    READ_ONLY = ("robot_file", "cache_dir", "bag_dir", "knots_ds", "knots_ss", "max_iter",
+                 "solver_workers", "prewarm_speeds")
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
@@ -51,11 +61,27 @@ class ServiceSettings:
             raise InvalidSettings(
                 f"min_speed = {self.min_speed} is above max_speed = {self.max_speed}; "
                 "min_speed must not exceed max_speed")
-        for name in ("knots_ds", "knots_ss"):
+        for name, low in (("knots_ds", 1), ("knots_ss", 1), ("max_iter", 1),
+                          ("solver_workers", 1), ("bag_periods", 1)):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise InvalidSettings(f"{name} = {value!r} must be an integer >= 1")
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise InvalidSettings(f"{name} = {value!r} must be an integer >= {low}")
+        if not isinstance(self.stream_on_success, bool):
+            raise InvalidSettings(
+                f"stream_on_success = {self.stream_on_success!r} must be true or false")
+        for v in self.prewarm_speeds:
+            if not (isinstance(v, (int, float)) and math.isfinite(v)
+                    and self.min_speed <= v <= self.max_speed):
+                raise InvalidSettings(
+                    f"prewarm_speeds holds {v!r}; each must lie in [min_speed, max_speed] = "
+                    f"[{self.min_speed}, {self.max_speed}] m/s")
         return self
+
+    def gait_options(self):
+        """The solver options these settings name (a ``GaitOptions``)."""
+        from bipgait_ros.gait.nlp import GaitOptions
+
+        return GaitOptions(knots_ds=self.knots_ds, knots_ss=self.knots_ss, max_iter=self.max_iter)
 
     def resolved_robot_file(self) -> Path:
         return Path(self.robot_file).expanduser() if self.robot_file else packaged_robot_file()
