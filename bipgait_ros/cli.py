@@ -214,11 +214,46 @@ def run_atlas(args: argparse.Namespace) -> int:
     return EXIT_OK if feasible else EXIT_FAILED
 
 
+# --- bipgait replay ----------------------------------------------------------------
+def add_replay_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "replay",
+        help="republish a recorded gait bag onto its topics at recorded timing",
+        description="Publish every message of a rosbag2 bag (directory or .mcap) as "
+        "recorded (same topics, types, QoS and header stamps) with the recorded spacing. "
+        "Arguments after --ros-args go to ROS (e.g. remappings).")
+    p.add_argument("bag", help="bag directory (metadata.yaml + .mcap) or a bare .mcap file")
+    p.add_argument("--loop", action="store_true", help="play again and again (stop with Ctrl-C)")
+    p.add_argument("--rate", type=float, default=1.0,
+                   help="time scale: 2 plays twice as fast (default 1)")
+    p.add_argument("--delay", type=float, default=1.0,
+                   help="seconds to wait for subscribers before the first message (default 1)")
+    p.set_defaults(handler=run_replay)
+    return p
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    from bipgait_ros.export.bag import bag_files
+
+    try:
+        bag_files(args.bag)
+    except (OSError, ValueError) as exc:
+        print(f"bipgait replay: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if not (args.rate > 0):
+        print("bipgait replay: --rate must be positive", file=sys.stderr)
+        return EXIT_USAGE
+    from bipgait_ros.ros.replay import run
+
+    return run(args.bag, rate=args.rate, loop=args.loop, delay_s=args.delay, args=args.ros_args)
+
+
 # --- registration ------------------------------------------------------------------
 SUBCOMMANDS = [
     add_solve_parser,
     add_atlas_parser,
     add_request_parser,
+    add_replay_parser,
 ]
 
 
