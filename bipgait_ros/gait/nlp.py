@@ -200,9 +200,7 @@ class GaitNLP:
             info = self.lifted[phase]
             dim, n = info["dim"], info["n"]
             y = ca.reshape(z[info["slice"]], 3 * dim, n)
-            spline_values = ca.mtimes(ca.DM(info["basis"]), p)  # rows: q(tau), q'(tau), q''(tau)
-            lifted = ca.vertcat(*[spline_values[k * n:(k + 1) * n, :].T for k in range(3)])
-            g.add("spline_lifting", y - lifted, 0.0, 0.0)
+            g.add("spline_lifting", y - self._lifted(phase, p), 0.0, 0.0)
             out = self._tau_point_function(phase).map(n)(y, ca.repmat(duration, 1, n), ca.repmat(l_s, 1, n))
             out = dict(zip(POINT_OUTPUTS, out))
             evaluated[phase] = out
@@ -225,6 +223,7 @@ class GaitNLP:
         self.criteria = ca.Function("criteria", [z, speed], [j, j_ds, j_ss], ["z", "speed"], ["J", "J_ds", "J_ss"])
         self.constraints = ca.Function("constraints", [z, speed], [g_expr])
         self.lbz, self.ubz = self._variable_bounds()
+        self.lift_function = self._build_lift_function()
 
     def _tau_point_function(self, phase: str):
         """A phase's point function of (q, dq/dtau, d2q/dtau2) stacked, T and l_s."""
@@ -235,17 +234,42 @@ class GaitNLP:
         out = f(y[:dim], y[dim:2 * dim] / duration, y[2 * dim:] / duration**2, l_s)
         return ca.Function(phase + "_tau", [y, duration, l_s], list(out))
 
+    def _lifted(self, phase: str, p):
+        """Y of a phase: (q, dq/dtau, d2q/dtau2) at each instant, one column per instant."""
+        info = self.lifted[phase]
+        n = info["n"]
+        values = ca.mtimes(ca.DM(info["basis"]), p)  # rows: q(tau), q'(tau), q''(tau)
+        return ca.vertcat(*[values[k * n:(k + 1) * n, :].T for k in range(3)])
+
+    def _build_lift_function(self):
+        w, speed = ca.SX.sym("w", self.n_w), ca.SX.sym("speed")
+        p_ds, p_ss, *_ = self.spline_data_function(w, speed)
+        z = ca.vertcat(w, ca.vec(self._lifted("double_support", p_ds)),
+                       ca.vec(self._lifted("single_support", p_ss)))
+        return ca.Function("lift", [w, speed], [z], ["w", "speed"], ["z"])
+
     def lift(self, w, speed: float) -> np.ndarray:
         """The full unknown z from the core unknowns w (spline values at the instants)."""
-        w = np.asarray(w, dtype=float).ravel()
-        p_ds, p_ss, *_ = self.spline_data_function(w, speed)
-        z = [w]
-        for phase, p in (("double_support", p_ds), ("single_support", p_ss)):
-            info = self.lifted[phase]
-            n = info["n"]
-            values = info["basis"] @ np.array(p)
-            z.append(np.concatenate([values[k * n:(k + 1) * n, :].T for k in range(3)]).ravel(order="F"))
-        return np.concatenate(z)
+        return np.array(self.lift_function(np.asarray(w, dtype=float).ravel(), speed)).ravel()
+
+    def reduced_problem(self):
+        """The same NLP in the core unknowns w alone, lifting eliminated (for SLSQP).
+
+        Returns CasADi functions f(w, speed) (scaled criterion) and g(w, speed) (every
+        constraint but the lifting), with their gradient/Jacobian, and g's bounds.
+        """
+        w, speed = ca.SX.sym("w", self.n_w), ca.SX.sym("speed")
+        z = self.lift_function(w, speed)
+        full = ca.Function("full", [self.nlp["x"], self.nlp["p"]], [self.nlp["f"], self.nlp["g"]])
+        f, g = full(z, speed)
+        keep = np.flatnonzero(self.g_family != "spline_lifting")
+        g = g[list(keep)]
+        return {
+            "f": ca.Function("f_w", [w, speed], [f, ca.gradient(f, w)]),
+            "g": ca.Function("g_w", [w, speed], [g, ca.jacobian(g, w)]),
+            "lbg": self.lbg[keep], "ubg": self.ubg[keep], "family": self.g_family[keep],
+            "lbw": self.lbz[: self.n_w], "ubw": self.ubz[: self.n_w],
+        }
 
     def _add_path_constraints(self, g, ds, ss, l_s):
         r = self.robot

@@ -1,0 +1,94 @@
+"""SciPy's SLSQP (a sequential quadratic programming method, as the paper used) on the
+same NLP as IPOPT, for comparison.
+
+SLSQP works with dense matrices, so it is given the NLP in the core unknowns w alone
+(:meth:`GaitNLP.reduced_problem`: the lifted spline values eliminated, the same cost
+and the same constraints), with exact gradients and Jacobians from CasADi. It offers
+the same ``solve`` interface as :class:`GaitSolver`, so the pipeline, verification and
+exports treat both alike.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Callable
+
+import numpy as np
+from scipy.optimize import minimize
+
+from bipgait_ros.gait.guess import GuessShape, initial_guess
+from bipgait_ros.gait.nlp import GaitNLP, GaitOptions
+from bipgait_ros.gait.solve import GaitSolution, Progress, SolveCancelled, SolverReport
+from bipgait_ros.model.robot import RobotParams
+
+
+class SlsqpSolver:
+    """scipy.optimize.minimize(method="SLSQP") on :meth:`GaitNLP.reduced_problem`."""
+
+    name = "slsqp"
+
+    def __init__(self, robot: RobotParams, options: GaitOptions = GaitOptions(), nlp: GaitNLP | None = None):
+        started = time.perf_counter()
+        self.robot = robot
+        self.options = options
+        self.nlp = nlp or GaitNLP(robot, options)
+        self.problem = self.nlp.reduced_problem()
+        self.setup_time_s = time.perf_counter() - started
+
+    def solve(self, speed: float, warm_start: GaitSolution | None = None, shape: GuessShape = GuessShape(),
+              on_progress: Callable[[Progress], None] | None = None,
+              cancel: threading.Event | None = None) -> GaitSolution:
+        if not math.isfinite(speed) or speed <= 0.0:
+            raise ValueError(f"speed must be a positive finite number, got {speed}")
+        pr = self.problem
+        if warm_start is not None:
+            w0, origin = warm_start.z[: self.nlp.n_w].copy(), f"warm start from {warm_start.speed:.3f} m/s"
+        else:
+            w0, origin = initial_guess(self.nlp, speed, shape), f"cold guess {shape}"
+        lbg, ubg = pr["lbg"], pr["ubg"]
+        eq = np.flatnonzero(lbg == ubg)
+        lo = np.flatnonzero((lbg != ubg) & np.isfinite(lbg))
+        hi = np.flatnonzero((lbg != ubg) & np.isfinite(ubg))
+        cache: dict = {}
+
+        def constraints(w):
+            key = w.tobytes()
+            if cache.get("key") != key:
+                g, jac = pr["g"](w, speed)
+                cache.update(key=key, g=np.array(g).ravel(), jac=np.array(jac))
+            return cache["g"], cache["jac"]
+
+        def objective(w):
+            f, grad = pr["f"](w, speed)
+            return float(f), np.array(grad).ravel()
+
+        cons = [
+            {"type": "eq", "fun": lambda w: constraints(w)[0][eq] - lbg[eq], "jac": lambda w: constraints(w)[1][eq]},
+            {"type": "ineq", "fun": lambda w: np.concatenate([constraints(w)[0][lo] - lbg[lo], ubg[hi] - constraints(w)[0][hi]]),
+             "jac": lambda w: np.vstack([constraints(w)[1][lo], -constraints(w)[1][hi]])},
+        ]
+        iteration = [0]
+        started = time.perf_counter()
+
+        def callback(w):
+            iteration[0] += 1
+            if on_progress is not None:
+                g = constraints(w)[0]
+                violation = float(np.max(np.concatenate([lbg - g, g - ubg, [0.0]])))
+                on_progress(Progress(iteration[0], objective(w)[0] * self.nlp.cost_scale, violation,
+                                     time.perf_counter() - started))
+            if cancel is not None and cancel.is_set():
+                raise SolveCancelled(f"SLSQP at {speed} m/s cancelled after {iteration[0]} iterations")
+
+        res = minimize(objective, w0, jac=True, method="SLSQP", constraints=cons,
+                       bounds=list(zip(pr["lbw"], pr["ubw"])), callback=callback,
+                       options={"maxiter": self.options.max_iter, "ftol": 1e-10})
+        elapsed = time.perf_counter() - started
+        g = constraints(res.x)[0]
+        feasible = float(np.max(np.concatenate([lbg - g, g - ubg, [0.0]]))) < 1e-6
+        report = SolverReport(
+            name=self.name, status=f"{res.message} (status {res.status})", success=bool(res.success and feasible),
+            iterations=int(res.nit), solve_time_s=elapsed, setup_time_s=self.setup_time_s,
+        )
+        return GaitSolution(speed, self.nlp.lift(res.x, speed), report, self.options, origin)
