@@ -65,6 +65,8 @@ def test_cold_solve_is_a_verified_optimum(solved, speed):
     assert gait["J"] == pytest.approx(0.5 * gait["J_ds"] + 0.5 * gait["J_ss"], rel=1e-9)  # eq. (58)
     assert gait["mean_power"] == pytest.approx(gait["energy_per_step"] / gait["step_time"], rel=1e-9)
     assert set(FAMILIES) <= set(gait["max_violation"])
+    # torques and foot wrenches continuous across both switches (evaluated at the switches)
+    assert gait["max_violation"]["torque_jump"] < 0.5 and gait["max_violation"]["force_jump"] < 2.0
     assert gait["solver"]["status"] == "Solve_Succeeded" and gait["solver"]["iterations"] > 0
     assert gait["model_sha256"] == load_robot(packaged_robot_file()).source_sha256
     assert set(gait["peak_torque"]) == {"u4", "u5", "u6", "u7", "u8", "u9"}
@@ -109,9 +111,6 @@ def test_samples_satisfy_the_equations_of_motion(solved, speed):
         numeric = np.gradient(rows[:, pos], dt, axis=0)[inner]
         written = rows[inner, vel]
         assert np.allclose(numeric, written, atol=0.01 * np.abs(written).max())
-    # continuity of the torques at the DS -> SS switch on the written grid
-    k = np.argmax(rows[:, 1] == 1)
-    assert np.abs(rows[k, 29:35] - rows[k - 1, 29:35]).max() < 0.05 * np.abs(rows[:, 29:35]).max()
 
 
 def test_warm_start_from_an_output_directory(solved, tmp_path):
