@@ -33,8 +33,9 @@ def add_request_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, required=True, help="walking speed, m/s")
     p.add_argument("--recompute", action="store_true",
                    help="solve again even if the node has the gait cached")
-    p.add_argument("--timeout", type=float, default=30.0,
-                   help="seconds to wait for the service and its answer (default 30)")
+    p.add_argument("--timeout", type=float, default=600.0,
+                   help="seconds to wait for the service and its answer (default 600: a "
+                   "cold solve takes tens of seconds, a cached gait milliseconds)")
     p.add_argument("--service", default="/bipgait/get_gait",
                    help="service name (default /bipgait/get_gait)")
     p.set_defaults(handler=run_request)
