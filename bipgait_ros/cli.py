@@ -81,6 +81,14 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
                    help=f"lowest accepted speed (default {defaults.min_speed})")
     p.add_argument("--max-speed", type=float, default=defaults.max_speed,
                    help=f"highest accepted speed (default {defaults.max_speed})")
+    p.add_argument("--closure", choices=("exact", "penalty"), default="exact",
+                   help="DS closure: exact (default, independent coordinates) or the paper's "
+                   "penalty (eqs. 17-18)")
+    p.add_argument("--force-split", choices=("pinv", "torque_optimal"), default="pinv",
+                   help="DS torques/forces: the paper's pseudo-inverse (eq. 16, default) or the "
+                   "torque-optimal point of the solution line")
+    p.add_argument("--solver", choices=("ipopt", "slsqp"), default="ipopt",
+                   help="IPOPT (default) or SciPy's SLSQP on the same NLP")
     p.add_argument("--multistart", action="store_true",
                    help="cold-solve from a grid of guesses (step length x DS share) in parallel "
                    "processes, keep the best verified optimum, report the spread in gait.json")
@@ -96,6 +104,7 @@ def run_solve(args: argparse.Namespace) -> int:
     from bipgait_ros.export.plots import write_plots
     from bipgait_ros.gait.nlp import GaitOptions
     from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
+    from bipgait_ros.gait.slsqp import SlsqpSolver
     from bipgait_ros.gait.solve import GaitSolver
     from bipgait_ros.model.robot import RobotConfigError, load_robot
     from bipgait_ros.service.requests import InvalidRequest, check_speed
@@ -118,7 +127,8 @@ def run_solve(args: argparse.Namespace) -> int:
     except (OSError, RobotConfigError) as exc:
         print(f"bipgait solve: cannot load the robot file: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    options = GaitOptions(knots_ds=args.knots_ds, knots_ss=args.knots_ss, max_iter=args.max_iter)
+    options = GaitOptions(knots_ds=args.knots_ds, knots_ss=args.knots_ss, max_iter=args.max_iter,
+                          closure=args.closure, force_split=args.force_split)
     warm = None
     if args.warm_start:
         try:
@@ -139,7 +149,7 @@ def run_solve(args: argparse.Namespace) -> int:
                         + "; ".join(r["failure"] for r in rows))
         result.solution.notes["multistart"] = {"spread": spread(rows), "starts": rows}
     else:
-        solver = GaitSolver(robot, options)
+        solver = (SlsqpSolver if args.solver == "slsqp" else GaitSolver)(robot, options)
         print(f"model set-up {solver.setup_time_s:.2f} s; solving {speed} m/s "
               f"({'warm from ' + args.warm_start if warm else 'cold start'})", file=sys.stderr)
         try:
@@ -153,7 +163,7 @@ def run_solve(args: argparse.Namespace) -> int:
     f, rep = result.cycle.figures, result.solution.report
     print(f"verified optimum at {speed} m/s: step {f['step_length']:.3f} m in {f['step_time']:.3f} s "
           f"(DS {100 * f['ds_share']:.1f} %), J = {f['J']:.1f}, {f['energy_per_meter']:.0f} J/m; "
-          f"IPOPT {rep.iterations} iterations, {rep.solve_time_s:.2f} s; wrote {out}")
+          f"{rep.name} {rep.iterations} iterations, {rep.solve_time_s:.2f} s; wrote {out}")
     return EXIT_OK
 
 

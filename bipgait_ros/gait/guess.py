@@ -101,6 +101,8 @@ def initial_guess(nlp: GaitNLP, speed: float, shape: GuessShape = GuessShape()) 
            speed, 0.0, 0.0, speed, 0.0, 0.0]
     w[nlp.slices["x_b"]] = x_b
     ds_knots = [ds_coords(t) for t in nlp.spline_ds.knots[1:-1]]
+    if nlp.options.closure == "penalty":  # all of q is splined: place it exactly
+        ds_knots = [_num(nlp.phases.ds_configuration(c, l_s)) for c in ds_knots]
     ss_knots = [ss_coords(t) for t in nlp.spline_ss.knots[1:-1]]
     w[nlp.slices["ds_knots"]] = np.concatenate(ds_knots)
     w[nlp.slices["ss_knots"]] = np.concatenate(ss_knots)

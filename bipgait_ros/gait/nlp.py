@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass
 import casadi as ca
 import numpy as np
 
-from bipgait_ros.gait.phases import DS_COORDS, POINT_OUTPUTS, SS_COORDS, Phases, obstacle_height
+from bipgait_ros.gait.phases import POINT_OUTPUTS, SS_COORDS, Phases, obstacle_height
 from bipgait_ros.gait.splines import ClampedSpline, gauss_legendre_points
 from bipgait_ros.gait.transitions import X_B_NAMES, transition_postures
 from bipgait_ros.model.dynamics import BipedDynamics
@@ -60,6 +60,8 @@ class GaitOptions:
     checks_per_interval_ss: int = 4
     quadrature_per_interval: int = 3
     force_split: str = "pinv"
+    closure: str = "exact"            # or "penalty": the paper's eqs. (17)-(18)
+    closure_weight: float = 1.0e8     # r_R = r_F of eq. (17), N^2 m^2 per m^2
     tol: float = 1e-8
     max_iter: int = 3000
     min_step_length: float = 0.2
@@ -98,10 +100,11 @@ class GaitNLP:
         self.robot = robot
         self.options = options
         self.dyn = dyn or BipedDynamics(robot)
-        self.phases = Phases(self.dyn, options.force_split)
+        self.phases = Phases(self.dyn, options.force_split, options.closure)
+        self.ds_coords = self.phases.ds_coords
         self.spline_ds = ClampedSpline(options.knots_ds)
         self.spline_ss = ClampedSpline(options.knots_ss)
-        n_ds_free = (options.knots_ds - 2) * len(DS_COORDS)
+        n_ds_free = (options.knots_ds - 2) * len(self.ds_coords)
         n_ss_free = (options.knots_ss - 2) * len(SS_COORDS)
         self.n_w = 2 + len(X_B_NAMES) + n_ds_free + n_ss_free
         self.slices = {
@@ -121,7 +124,7 @@ class GaitNLP:
         l_s = speed * (t_ds + t_ss)  # eq. (52)
         x_b = w[self.slices["x_b"]]
         tp = transition_postures(self.dyn.kin, x_b, l_s)
-        ds_inner = ca.reshape(w[self.slices["ds_knots"]], len(DS_COORDS), o.knots_ds - 2).T
+        ds_inner = ca.reshape(w[self.slices["ds_knots"]], len(self.ds_coords), o.knots_ds - 2).T
         ss_inner = ca.reshape(w[self.slices["ss_knots"]], len(SS_COORDS), o.knots_ss - 2).T
 
         def data(inner, coords, q0, dq0, q1, dq1, duration):
@@ -131,7 +134,7 @@ class GaitNLP:
 
             return ca.vertcat(pick(q0), inner, pick(q1), duration * pick(dq0), duration * pick(dq1))
 
-        p_ds = data(ds_inner, DS_COORDS, tp.q_i, tp.dq_i, tp.q_m, tp.dq_m, t_ds)
+        p_ds = data(ds_inner, self.ds_coords, tp.q_i, tp.dq_i, tp.q_m, tp.dq_m, t_ds)
         p_ss = data(ss_inner, SS_COORDS, tp.q_m, tp.dq_m, tp.q_f, tp.dq_f, t_ss)
         return p_ds, p_ss, t_ds, t_ss, l_s
 
@@ -178,7 +181,7 @@ class GaitNLP:
         self.lifted = {}
         offset = self.n_w
         for phase, spline, dim, checks in (
-                ("double_support", self.spline_ds, len(DS_COORDS), o.checks_per_interval_ds),
+                ("double_support", self.spline_ds, len(self.ds_coords), o.checks_per_interval_ds),
                 ("single_support", self.spline_ss, len(SS_COORDS), o.checks_per_interval_ss)):
             tau, gauss, weights = self._instants(spline.n_knots, checks)
             basis = np.vstack([spline.basis(tau, d) for d in (0, 1, 2)])  # (3N, n+2)
@@ -206,8 +209,11 @@ class GaitNLP:
             evaluated[phase] = out
             self._add_dense_joint_bounds(g, phase, p)
             # Criterion (eqs. 58-59): Gauss-Legendre quadrature on each spline interval.
-            u = out["u"][:, list(info["gauss"])]
+            gauss = list(info["gauss"])
+            u = out["u"][:, gauss]
             integrand = ca.sum1(u * ca.mtimes(wmat, u))
+            if phase == "double_support" and o.closure == "penalty":
+                integrand += o.closure_weight * ca.sum1(self._closure_residual(out["feet"][:, gauss], l_s) ** 2)
             integrals[phase] = duration * ca.mtimes(integrand, ca.DM(info["weights"]))
         j_ds, j_ss = integrals["double_support"], integrals["single_support"]
         j = (1.0 - r.xi) * j_ds + r.xi * j_ss
@@ -224,6 +230,11 @@ class GaitNLP:
         self.constraints = ca.Function("constraints", [z, speed], [g_expr])
         self.lbz, self.ubz = self._variable_bounds()
         self.lift_function = self._build_lift_function()
+
+    def _closure_residual(self, feet, l_s):
+        """(phi_F, phi_R) of eq. (10) from the feet points: front heel, rear toe."""
+        l_f = self.robot.foot_geometry.sole_length
+        return ca.vertcat(feet[0:2, :], feet[6, :] - (l_f - l_s), feet[7, :])
 
     def _tau_point_function(self, phase: str):
         """A phase's point function of (q, dq/dtau, d2q/dtau2) stacked, T and l_s."""
@@ -321,13 +332,13 @@ class GaitNLP:
         """
         lim = self.robot.limits
         spline = self.spline_ds if phase == "double_support" else self.spline_ss
-        coords = DS_COORDS if phase == "double_support" else SS_COORDS
+        coords = self.ds_coords if phase == "double_support" else SS_COORDS
         tau = np.linspace(0.0, 1.0, (spline.n_knots - 1) * DENSE_JOINT_CHECKS + 1)
         q = ca.mtimes(ca.DM(spline.basis(tau)), p)  # (n_tau, len(coords))
         column = {c: q[:, k] for k, c in enumerate(coords)}
         foot1 = column.get(5, 0.0)  # the stance foot is flat in single support
         legs = [(3, 4, foot1)]
-        if phase == "single_support":
+        if 6 in column:  # leg 2 is splined (single support, or DS with penalty closure)
             legs.append((6, 7, column[8]))
         for thigh, shin, foot in legs:
             rel = ca.horzcat(column[thigh] - column[2] + np.pi, column[shin] - column[thigh],
@@ -344,6 +355,10 @@ class GaitNLP:
         # (i)/(f): start of DS = end of SS with the legs swapped (eqs. 41, 53).
         swapped_pairs = ((2, 2), (3, 6), (4, 7), (5, 8), (6, 3), (7, 4))
         at_i = [ddq_ds[8, 0]] + [ddq_ds[a, 0] - ddq_ss[b, -1] for a, b in swapped_pairs]
+        if self.options.closure == "penalty":
+            # the hip is splined too, so its accelerations must be matched explicitly
+            at_m += [ddq_ds[k, -1] - ddq_ss[k, 0] for k in (0, 1)]
+            at_i += [ddq_ds[k, 0] - ddq_ss[k, -1] for k in (0, 1)]
         g.add("acceleration_continuity", ca.vertcat(*at_m, *at_i) / ACCEL_SCALE, 0.0, 0.0)
         # Torque continuity with the pseudo-inverse split: the arriving front heel
         # carries nothing at (i), the leaving rear toe nothing at (m).
@@ -364,7 +379,8 @@ class GaitNLP:
         lo[self.slices["x_b"]], hi[self.slices["x_b"]] = xb_lo, xb_hi
         box = {2: (half_pi - 0.8, half_pi + 0.8), 5: (-1.2, 1.0), 8: (-1.2, 1.0)}
         leg = (-half_pi - 1.6, -half_pi + 1.6)
-        for key, coords, knots in (("ds_knots", DS_COORDS, o.knots_ds), ("ss_knots", SS_COORDS, o.knots_ss)):
+        box.update({0: (-1.0, 1.0), 1: (0.5, 1.0)})  # hip, when splined (penalty closure)
+        for key, coords, knots in (("ds_knots", self.ds_coords, o.knots_ds), ("ss_knots", SS_COORDS, o.knots_ss)):
             b = np.array([box.get(c, leg) for c in coords])
             lo[self.slices[key]] = np.tile(b[:, 0], knots - 2)
             hi[self.slices[key]] = np.tile(b[:, 1], knots - 2)

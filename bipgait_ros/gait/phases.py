@@ -27,7 +27,11 @@ from bipgait_ros.model.kinematics import relative_joint_angles
 DS_COORDS = (2, 3, 4, 5, 8)
 """0-based indices in q of the splined double-support coordinates (q3, q4, q5, q6, q9)."""
 
+DS_COORDS_PENALTY = tuple(range(9))
+"""With the paper's penalty closure (eqs. 17-18) double support splines all of q."""
+
 FORCE_SPLITS = ("pinv", "torque_optimal")
+CLOSURES = ("exact", "penalty")
 
 POINT_OUTPUTS = ("q", "dq", "ddq", "u", "forces", "joints", "feet")
 """Outputs of both point functions.
@@ -60,14 +64,23 @@ def _time_derivatives(q_expr, coords, rates, accels):
 
 
 class Phases:
-    """Point functions of both phases for one robot and one DS force split."""
+    """Point functions of both phases for one robot, DS force split and DS closure.
 
-    def __init__(self, dyn: BipedDynamics, force_split: str = "pinv"):
+    ``closure="exact"`` (default) splines the independent DS coordinates so that eq. (10)
+    holds identically; ``closure="penalty"`` is the paper's choice: all nine coordinates
+    are splined and the closure residual is penalised in the criterion (eqs. 17-18).
+    """
+
+    def __init__(self, dyn: BipedDynamics, force_split: str = "pinv", closure: str = "exact"):
         if force_split not in FORCE_SPLITS:
             raise ValueError(f"force_split must be one of {FORCE_SPLITS}, got {force_split!r}")
+        if closure not in CLOSURES:
+            raise ValueError(f"closure must be one of {CLOSURES}, got {closure!r}")
         self.dyn = dyn
         self.kin = dyn.kin
         self.force_split = force_split
+        self.closure = closure
+        self.ds_coords = DS_COORDS if closure == "exact" else DS_COORDS_PENALTY
         self.double_support = self._build_double_support()
         self.single_support = self._build_single_support()
 
@@ -86,10 +99,14 @@ class Phases:
         return ca.vertcat(kin.heel(q, 1), kin.toe(q, 1), kin.heel(q, 2), kin.toe(q, 2))
 
     def _build_double_support(self):
-        qc, dqc, ddqc = (ca.SX.sym(n, 5) for n in ("qc", "dqc", "ddqc"))
+        n = len(self.ds_coords)
+        qc, dqc, ddqc = (ca.SX.sym(name, n) for name in ("qc", "dqc", "ddqc"))
         l_s = ca.SX.sym("l_s")
-        q = self.ds_configuration(qc, l_s)
-        dq, ddq = _time_derivatives(q, qc, dqc, ddqc)
+        if self.closure == "exact":
+            q = self.ds_configuration(qc, l_s)
+            dq, ddq = _time_derivatives(q, qc, dqc, ddqc)
+        else:
+            q, dq, ddq = qc, dqc, ddqc
         solve = self.dyn.ds_pinv if self.force_split == "pinv" else self.dyn.ds_torque_optimal
         u_star = solve(q, dq, ddq)  # (u, F_R, F_F), eqs. (13)-(16)
         f_rear, f_front = u_star[6:8], u_star[8:10]
@@ -114,4 +131,4 @@ class Phases:
         )
 
 
-__all__ = ["DS_COORDS", "SS_COORDS", "FORCE_SPLITS", "POINT_OUTPUTS", "Phases", "obstacle_height"]
+__all__ = ["CLOSURES", "DS_COORDS", "DS_COORDS_PENALTY", "SS_COORDS", "FORCE_SPLITS", "POINT_OUTPUTS", "Phases", "obstacle_height"]

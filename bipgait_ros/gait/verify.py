@@ -38,6 +38,8 @@ TOLERANCES = {
     "quadrature": (1e-3, "relative change of J on doubling the Gauss points"),
 }
 
+PENALTY_CLOSURE_TOLERANCE = (1e-3, "m (the penalty of eqs. 17-18 cannot close the loop exactly)")
+
 U_SWAP = (3, 4, 5, 0, 1, 2)
 """Permutation of u = (u4..u9) exchanging the legs."""
 
@@ -93,8 +95,11 @@ def sample_and_verify(nlp: GaitNLP, solution: GaitSolution, rate_hz: float = 100
     j, j_ds, j_ss = (float(v) for v in nlp.criteria(solution.z, speed))
     violations["quadrature"] = abs(_refined_criterion(nlp, p_ds, p_ss, t_ds, t_ss, l_s) - j) / max(abs(j), 1e-12)
 
-    failures = [f"{k}: {v:.3g} > {TOLERANCES[k][0]:.3g} {TOLERANCES[k][1]}"
-                for k, v in violations.items() if v > TOLERANCES[k][0]]
+    tolerances = dict(TOLERANCES)
+    if nlp.options.closure == "penalty":
+        tolerances["closure_drift"] = PENALTY_CLOSURE_TOLERANCE
+    failures = [f"{k}: {v:.3g} > {tolerances[k][0]:.3g} {tolerances[k][1]}"
+                for k, v in violations.items() if v > tolerances[k][0]]
     verification = Verification(violations, passed=not failures, failures=failures)
 
     power = joint_power_terms(cols["dq"], cols["u"])
