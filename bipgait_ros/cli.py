@@ -20,6 +20,8 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_NO_ANSWER = 3
+REJECTED_FILE = "rejected_gait.json"
+"""Figures and violations of a solve that failed verification; never gait.json."""
 EXIT_FOR_FAILURE = {"out_of_range": 2, "infeasible": 4, "solver_failure": 5, "verification_failed": 6}
 
 
@@ -155,6 +157,8 @@ def run_solve(args: argparse.Namespace) -> int:
         try:
             result = solve_and_verify(solver, speed, warm_start=warm)
         except GaitFailure as exc:
+            if exc.cycle is not None:  # solved but not verified: keep the evidence, apart
+                write_gait_json(out / REJECTED_FILE, exc.cycle, exc.solution)
             return fail(exc.reason, str(exc))
     write_solution(out / "solution.json", result.solution, robot.source_sha256)
     write_gait_json(out / "gait.json", result.cycle, result.solution)
