@@ -288,8 +288,7 @@ class GaitNLP:
         f = r.friction
         weight = r.weight
         u_max = np.array(lim.torque)[:, None]
-        joint_lo = np.array([lim.hip[0], lim.knee[0], lim.ankle[0]] * 2)[:, None]
-        joint_hi = np.array([lim.hip[1], lim.knee[1], lim.ankle[1]] * 2)[:, None]
+        joint_lo, joint_hi = (np.array(b)[:, None] for b in lim.joint_bounds)
         inf = np.inf
         for phase in (ds, ss):
             g.add("torque", phase["u"] / u_max, -1.0, 1.0)  # eq. (30)

@@ -143,8 +143,7 @@ def _path_violations(nlp: GaitNLP, ds: dict, ss: dict, l_s: float) -> dict:
     lim = r.limits
     f = r.friction
     u_max = np.array(lim.torque)[:, None]
-    joint_lo = np.array([lim.hip[0], lim.knee[0], lim.ankle[0]] * 2)[:, None]
-    joint_hi = np.array([lim.hip[1], lim.knee[1], lim.ankle[1]] * 2)[:, None]
+    joint_lo, joint_hi = (np.array(b)[:, None] for b in lim.joint_bounds)
     out = {k: 0.0 for k in ("unilaterality", "friction", "torque", "joint_bounds", "obstacle", "foot_ground")}
     for phase in (ds, ss):
         out["torque"] = max(out["torque"], _excess(phase["u"], -u_max, u_max))

@@ -63,6 +63,13 @@ class Limits:
         one_leg = (self.torque_hip, self.torque_knee, self.torque_ankle)
         return one_leg + one_leg
 
+    @property
+    def joint_bounds(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(lower, upper) of the relative joint angles hip, knee, ankle of leg 1 then leg 2."""
+        lower = (self.hip[0], self.knee[0], self.ankle[0])
+        upper = (self.hip[1], self.knee[1], self.ankle[1])
+        return lower + lower, upper + upper
+
 
 @dataclass(frozen=True)
 class RobotParams:
