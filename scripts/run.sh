@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The main job: set up, start the bipgait node in the background on loopback-only DDS
 # in a domain of its own, ask it for the gait at 0.4 m/s (or the speed given as the
-# first argument) with `bipgait request`, print the answer, stop the node cleanly.
+# first argument) with `bipgait request` (a cold solve takes tens of seconds; later runs are
+# served from the cache in out/cache), print the answer's figures and the path of the
+# rosbag2 recording of the gait, stop the node cleanly.
 # Node output: build/run/node.log; the node's cache and bags: out/ (BIPGAIT_OUT).
 # Exits 0 when the node answered (whatever it answered) and stopped cleanly.
 set -euo pipefail
@@ -45,8 +47,8 @@ trap stop_node EXIT
 
 echo "run.sh: bipgait request --speed $speed"
 set +e
-"$bin/bipgait" request --speed "$speed" --timeout 30
-request_rc=$?
+"$bin/bipgait" request --speed "$speed" --timeout "${BIPGAIT_TIMEOUT:-900}" | tee "$run_dir/answer.txt"
+request_rc=${PIPESTATUS[0]}
 set -e
 stop_node
 echo "run.sh: node stopped (exit code $node_rc)"
@@ -55,4 +57,9 @@ if [ "$request_rc" -gt 1 ] || [ "$node_rc" -ne 0 ]; then
   cat "$run_dir/node.log" >&2
   exit 1
 fi
-echo "run.sh: done (the node answered; request exit code $request_rc: 0 = a gait, 1 = refused/failed)"
+bag="$(sed -n 's/^bag_path: //p' "$run_dir/answer.txt")"
+if [ "$request_rc" -eq 0 ] && [ -n "$bag" ]; then
+  echo "run.sh: done: the gait is recorded in $bag (replay: .venv/bin/bipgait replay $bag)"
+else
+  echo "run.sh: done (the node answered; request exit code $request_rc: 0 = a gait, 1 = refused/failed)"
+fi

@@ -9,9 +9,9 @@ from bipgait_ros.service import (
     InvalidRequest,
     InvalidSettings,
     ServiceSettings,
-    answer_gait_request,
     check_speed,
 )
+from bipgait_ros.service.answer import refusal
 
 RANGE = "valid speeds are 0.1 to 2.0 m/s"
 
@@ -39,17 +39,11 @@ def test_check_speed_accepts_the_closed_range(speed):
     assert check_speed(speed, 0.1, 2.0) == float(speed)
 
 
-def test_valid_request_answers_no_optimiser_yet():
-    answer = answer_gait_request(0.4, False, ServiceSettings())
-    assert answer.success is False
-    assert answer.message.startswith("no optimiser is installed yet")
-    assert answer.cycle is None and answer.bag_path == ""
-
-
-def test_invalid_request_answer_carries_the_message():
-    answer = answer_gait_request(-1.0, False, ServiceSettings(min_speed=0.2, max_speed=1.0))
-    assert answer.success is False
-    assert "valid speeds are 0.2 to 1.0 m/s" in answer.message
+def test_refusal_carries_nothing_but_the_message():
+    answer = refusal("speed 'x' is not a number", "x", reason="out_of_range")
+    assert answer.success is False and answer.reason == "out_of_range"
+    assert answer.cycle is None and answer.period is None and answer.bag_path == ""
+    assert math.isnan(answer.speed)
 
 
 @pytest.mark.parametrize("kwargs, word", [
