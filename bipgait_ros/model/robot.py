@@ -11,7 +11,7 @@ from pathlib import Path
 
 import yaml
 
-DEFAULT_ROBOT_FILE = Path(__file__).resolve().parents[2] / "config" / "bip.yaml"
+from bipgait_ros.resources import packaged_robot_file
 
 
 class RobotConfigError(ValueError):
@@ -141,9 +141,12 @@ def _link(name: str, data: dict) -> Link:
     return link
 
 
-def load_robot(path: str | Path = DEFAULT_ROBOT_FILE) -> RobotParams:
-    """Read and validate the robot file; raise :class:`RobotConfigError` on bad data."""
-    path = Path(path)
+def load_robot(path: str | Path | None = None) -> RobotParams:
+    """Read and validate the robot file (default: the packaged ``config/bip.yaml``).
+
+    Raises :class:`RobotConfigError` on bad data.
+    """
+    path = Path(path) if path is not None else packaged_robot_file()
     raw = path.read_bytes()
     data = yaml.safe_load(raw)
     if not isinstance(data, dict):

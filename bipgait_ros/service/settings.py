@@ -11,8 +11,12 @@ import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-PACKAGE = "bipgait_ros"
-ROBOT_FILE_NAME = "bip.yaml"
+from bipgait_ros.resources import (  # noqa: F401 - re-exported for the service's users
+    PACKAGE,
+    packaged_config_candidates,
+    packaged_config_file,
+    packaged_robot_file,
+)
 
 
 class InvalidSettings(ValueError):
@@ -94,45 +98,6 @@ class ServiceSettings:
 
     def resolved_bag_dir(self) -> Path:
         return Path(self.bag_dir).expanduser() if self.bag_dir else self.resolved_cache_dir() / "bags"
-
-
-def _source_tree() -> Path | None:
-    """The repository this module runs from, if it runs from a source checkout."""
-    root = Path(__file__).resolve().parents[2]
-    manifest = root / "package.xml"
-    if manifest.is_file() and f"<name>{PACKAGE}</name>" in manifest.read_text():
-        return root
-    return None
-
-
-def packaged_config_candidates(name: str) -> list[Path]:
-    """Where a file of ``config/`` may be: source tree, this prefix's share, ament prefixes."""
-    out = []
-    src = _source_tree()
-    if src is not None:
-        out.append(src / "config" / name)
-    out.append(Path(sys.prefix) / "share" / PACKAGE / "config" / name)
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        if prefix:
-            out.append(Path(prefix) / "share" / PACKAGE / "config" / name)
-    return out
-
-
-def packaged_config_file(name: str) -> Path:
-    """The first existing ``config/<name>`` of this package; raises FileNotFoundError."""
-    candidates = packaged_config_candidates(name)
-    for path in candidates:
-        if path.is_file():
-            return path
-    raise FileNotFoundError(
-        f"config/{name} of {PACKAGE} not found; looked in: "
-        + ", ".join(str(p) for p in candidates)
-        + " (install the package with scripts/setup.sh, or give the path explicitly)")
-
-
-def packaged_robot_file() -> Path:
-    """The robot file shipped with the package (``config/bip.yaml``)."""
-    return packaged_config_file(ROBOT_FILE_NAME)
 
 
 def load_robot_for(settings: ServiceSettings):
