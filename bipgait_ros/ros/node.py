@@ -58,10 +58,6 @@ PARAMETER_HELP = {
     "bag_periods": "gait periods recorded in each bag",
 }
 
-_LEVELS = {logging.DEBUG: "debug", logging.INFO: "info", logging.WARNING: "warning",
-           logging.ERROR: "error", logging.CRITICAL: "fatal"}
-
-
 class _GoalCancel:
     """``is_set()`` of a goal's cancel request, for GaitService.get_gait(cancel=...)."""
 
@@ -140,7 +136,16 @@ class GaitNode(Node):
         return SetParametersResult(successful=True)
 
     def _log(self, level: int, message: str) -> None:
-        getattr(self.get_logger(), _LEVELS.get(level, "info"))(message)
+        # one call site per severity: rclpy refuses a call site whose severity changes
+        logger = self.get_logger()
+        if level >= logging.ERROR:
+            logger.error(message)
+        elif level >= logging.WARNING:
+            logger.warning(message)
+        elif level >= logging.INFO:
+            logger.info(message)
+        else:
+            logger.debug(message)
 
     # ----------------------------------------------------------------- answers
     def _trajectory_of(self, answer):
