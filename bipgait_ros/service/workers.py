@@ -19,6 +19,7 @@ from __future__ import annotations
 import itertools
 import logging
 import multiprocessing as mp
+import os
 import queue
 import threading
 import time
@@ -135,6 +136,10 @@ class SolverPool:
     """
 
     def __init__(self, robot_file, options, workers: int = 1):
+        # One BLAS/OpenMP thread per solver (as `bipgait solve`): IPOPT's factorisations
+        # are small and extra threads only compete. Children inherit the environment.
+        for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+            os.environ.setdefault(name, "1")
         self._ctx = mp.get_context("spawn")
         self._results = self._ctx.Queue()
         self._lock = threading.Lock()
@@ -194,7 +199,7 @@ class SolverPool:
         with self._lock:
             return len(self._running) + len(self._queue)
 
-    def close(self, timeout: float = 5.0) -> None:
+    def close(self, timeout: float = 2.0) -> None:
         with self._lock:
             if self._closed:
                 return
@@ -212,11 +217,14 @@ class SolverPool:
                 task.future.set_result(TaskOutcome(reason="cancelled",
                                                    message="the service is shutting down"))
         for w in self._workers:
-            if w.process is not None:
+            if w.process is None:
+                continue
+            if not w.ready:  # still building its solver: nothing to save, don't wait
+                w.process.terminate()
+            w.process.join(timeout)
+            if w.process.is_alive():
+                w.process.kill()
                 w.process.join(timeout)
-                if w.process.is_alive():
-                    w.process.kill()
-                    w.process.join(timeout)
 
     # -- internals
     def _dispatch_locked(self) -> None:
