@@ -94,6 +94,13 @@ class GaitStreamer:
         return False
 
     def _run(self, period, rate_hz: float, stop: threading.Event) -> None:
+        try:
+            self._loop(period, rate_hz, stop)
+        except Exception as exc:  # noqa: BLE001 - e.g. the context shut down under us
+            if not stop.is_set() and self.node.context.ok():
+                self.node.get_logger().error(f"streaming stopped: {exc!r}")
+
+    def _loop(self, period, rate_hz: float, stop: threading.Event) -> None:
         start_ns = self.node.get_clock().now().nanoseconds
         t0 = time.monotonic()
         pubs = [self.pubs[s] for s in STREAM_TOPICS]
