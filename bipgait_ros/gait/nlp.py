@@ -58,10 +58,10 @@ class GaitOptions:
     # Double support is short and its weight transfer fast, so it is checked densely.
     checks_per_interval_ds: int = 16
     checks_per_interval_ss: int = 4
-    quadrature_per_interval: int = 3
+    quadrature_per_interval: int = 4
     force_split: str = "pinv"
     closure: str = "exact"            # or "penalty": the paper's eqs. (17)-(18)
-    closure_weight: float = 1.0e8     # r_R = r_F of eq. (17), N^2 m^2 per m^2
+    closure_weight: float = 1.0e10    # r_R = r_F of eq. (17), N^2 m^2 per m^2 (1e8 left 4 mm)
     tol: float = 1e-8
     max_iter: int = 3000
     min_step_length: float = 0.2
@@ -213,7 +213,7 @@ class GaitNLP:
             u = out["u"][:, gauss]
             integrand = ca.sum1(u * ca.mtimes(wmat, u))
             if phase == "double_support" and o.closure == "penalty":
-                integrand += o.closure_weight * ca.sum1(self._closure_residual(out["feet"][:, gauss], l_s) ** 2)
+                integrand += o.closure_weight * ca.sum1(self.closure_residual(out["feet"][:, gauss], l_s) ** 2)
             integrals[phase] = duration * ca.mtimes(integrand, ca.DM(info["weights"]))
         j_ds, j_ss = integrals["double_support"], integrals["single_support"]
         j = (1.0 - r.xi) * j_ds + r.xi * j_ss
@@ -231,7 +231,7 @@ class GaitNLP:
         self.lbz, self.ubz = self._variable_bounds()
         self.lift_function = self._build_lift_function()
 
-    def _closure_residual(self, feet, l_s):
+    def closure_residual(self, feet, l_s):
         """(phi_F, phi_R) of eq. (10) from the feet points: front heel, rear toe."""
         l_f = self.robot.foot_geometry.sole_length
         return ca.vertcat(feet[0:2, :], feet[6, :] - (l_f - l_s), feet[7, :])

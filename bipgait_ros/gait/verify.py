@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 from bipgait_ros.gait.cycle import DOUBLE_SUPPORT, SINGLE_SUPPORT, GaitCycle
@@ -205,7 +206,11 @@ def _refined_criterion(nlp: GaitNLP, p_ds, p_ss, t_ds, t_ss, l_s) -> float:
     for phase, p, duration, knots in (("double_support", p_ds, t_ds, o.knots_ds),
                                       ("single_support", p_ss, t_ss, o.knots_ss)):
         nodes, weights = gauss_legendre_points(knots - 1, 2 * o.quadrature_per_interval)
-        u = _phase_samples(nlp, phase, p, duration, l_s, nodes)["u"]
-        parts.append(duration * float(np.einsum("in,ij,jn,n->", u, wmat, u, weights)))
+        out = _phase_samples(nlp, phase, p, duration, l_s, nodes)
+        u = out["u"]
+        integrand = np.einsum("in,ij,jn->n", u, wmat, u)
+        if phase == "double_support" and o.closure == "penalty":  # eq. (18)'s penalty
+            integrand = integrand + o.closure_weight * np.sum(_np(nlp.closure_residual(ca.DM(out["feet"]), l_s)) ** 2, axis=0)
+        parts.append(duration * float(integrand @ weights))
     xi = nlp.robot.xi
     return (1.0 - xi) * parts[0] + xi * parts[1]
