@@ -6,6 +6,7 @@ solution in pytest's cache folder; later sessions reuse it while it still loads
 """
 from __future__ import annotations
 
+import tempfile
 import threading
 import time
 from concurrent.futures import Future
@@ -25,7 +26,9 @@ def solved_04(pytestconfig):
     robot = load_robot_for(settings)
     options = settings.gait_options()
     nlp = GaitNLP(robot, options)
-    stored = Path(pytestconfig.cache.mkdir("bipgait_service")) / "solution_v0400.json"
+    cache = getattr(pytestconfig, "cache", None)  # None under -p no:cacheprovider
+    folder = Path(cache.mkdir("bipgait_service")) if cache else Path(tempfile.mkdtemp())
+    stored = folder / "solution_v0400.json"
     try:
         solution = read_solution(stored, robot.source_sha256, options)
         if len(solution.z) != nlp.n_z:
