@@ -5,7 +5,7 @@
 # served from the cache in out/cache), print the answer's figures and the path of the
 # rosbag2 recording of the gait, stop the node cleanly.
 # Node output: build/run/node.log; the node's cache and bags: out/ (BIPGAIT_OUT).
-# Exits 0 when the node answered (whatever it answered) and stopped cleanly.
+# Exits 0 when the node served a gait and stopped cleanly.
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$repo"
@@ -52,7 +52,7 @@ request_rc=${PIPESTATUS[0]}
 set -e
 stop_node
 echo "run.sh: node stopped (exit code $node_rc)"
-if [ "$request_rc" -gt 1 ] || [ "$node_rc" -ne 0 ]; then
+if [ "$request_rc" -ne 0 ] || [ "$node_rc" -ne 0 ]; then
   echo "run.sh: FAILED (request exit code $request_rc, node exit code $node_rc); node log:" >&2
   cat "$run_dir/node.log" >&2
   exit 1
@@ -61,5 +61,5 @@ bag="$(sed -n 's/^bag_path: //p' "$run_dir/answer.txt")"
 if [ "$request_rc" -eq 0 ] && [ -n "$bag" ]; then
   echo "run.sh: done: the gait is recorded in $bag (replay: .venv/bin/bipgait replay $bag)"
 else
-  echo "run.sh: done (the node answered; request exit code $request_rc: 0 = a gait, 1 = refused/failed)"
+  echo "run.sh: done: the node served the gait but could not record it (see the answer above)"
 fi
