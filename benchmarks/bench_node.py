@@ -144,6 +144,22 @@ def main(argv=None) -> int:
             assert r.from_cache
         out["cached_get_gait_ms"] = {k: 1e3 * v for k, v in percentiles(lat).items()} | {
             "calls": args.calls}
+        # the floor set by rclpy's message conversion alone (no DDS), in this process:
+        # Python -> CDR as the node's send_response does, CDR -> Python as the client does
+        from rclpy.serialization import deserialize_message, serialize_message
+
+        ser, deser = [], []
+        for _ in range(20):
+            t = time.perf_counter()
+            raw = serialize_message(r)
+            ser.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            deserialize_message(raw, GetGait.Response)
+            deser.append(time.perf_counter() - t)
+        out["response_conversion_ms"] = {
+            "cdr_bytes": len(raw),
+            "to_cdr": {k: 1e3 * v for k, v in percentiles(ser).items()},
+            "from_cdr": {k: 1e3 * v for k, v in percentiles(deser).items()}}
         out["stream"] = [measure_stream(node, rate, args.seconds) for rate in (200.0, 1000.0)]
         out["machine"]["load_avg_end"] = os.getloadavg()
     finally:
