@@ -37,7 +37,8 @@ class SolutionFileError(ValueError):
     """A solution file that is missing, corrupt or made for another model or options."""
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write to a temporary file in the same folder, fsync, rename: all or nothing."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
@@ -71,7 +72,7 @@ def gait_summary(cycle: GaitCycle, solution: GaitSolution) -> dict:
 
 
 def write_gait_json(path: Path, cycle: GaitCycle, solution: GaitSolution) -> None:
-    _atomic_write_text(path, json.dumps(gait_summary(cycle, solution), indent=2, sort_keys=False) + "\n")
+    atomic_write_text(path, json.dumps(gait_summary(cycle, solution), indent=2, sort_keys=False) + "\n")
 
 
 def samples_table(cycle: GaitCycle) -> np.ndarray:
@@ -86,10 +87,11 @@ def write_samples_csv(path: Path, cycle: GaitCycle) -> None:
     writer.writerow(SAMPLE_COLUMNS)
     for row in samples_table(cycle):
         writer.writerow([f"{row[0]:.6f}", int(row[1])] + [f"{v:.9g}" for v in row[2:]])
-    _atomic_write_text(path, buf.getvalue())
+    atomic_write_text(path, buf.getvalue())
 
 
-def write_solution(path: Path, solution: GaitSolution, model_sha256: str) -> None:
+def solution_record(solution: GaitSolution, model_sha256: str) -> dict:
+    """What solution.json (and a cache entry) holds: enough to warm-start from."""
     data = {
         "speed": solution.speed,
         "model_sha256": model_sha256,
@@ -101,7 +103,11 @@ def write_solution(path: Path, solution: GaitSolution, model_sha256: str) -> Non
     if solution.lam_x is not None and solution.lam_g is not None:
         data["lam_x"] = [float(v) for v in solution.lam_x]
         data["lam_g"] = [float(v) for v in solution.lam_g]
-    _atomic_write_text(path, json.dumps(data) + "\n")
+    return data
+
+
+def write_solution(path: Path, solution: GaitSolution, model_sha256: str) -> None:
+    atomic_write_text(path, json.dumps(solution_record(solution, model_sha256)) + "\n")
 
 
 def read_solution(path: Path, model_sha256: str, options: GaitOptions) -> GaitSolution:

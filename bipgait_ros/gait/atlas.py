@@ -2,8 +2,8 @@
 
 The sweep starts from a cold solve at the first speed that solves and walks outward
 in both directions, warm-starting every speed from the last verified neighbour; where
-a speed fails (infeasible, solver failure, verification failure) it is retried once from
-a cold guess before the sweep records it as a failure and goes on.
+a warm start fails the pipeline retries that speed from a cold guess, and only then does
+the sweep record a failure and go on.
 """
 from __future__ import annotations
 
@@ -80,9 +80,7 @@ def sweep(solver: GaitSolver, speeds: list[float], start_speed: float | None = N
     for direction in (range(start, len(speeds)), range(start - 1, -1, -1)):
         warm = next((e.result for e in atlas.entries if e.speed == speeds[start] and e.result), None)
         for k in direction:
-            entry = _attempt(solver, speeds[k], warm)
-            if entry.result is None and warm is not None:
-                entry = _attempt(solver, speeds[k], None)  # retry cold before giving up
+            entry = _attempt(solver, speeds[k], warm)  # falls back to cold by itself
             atlas.entries.append(entry)
             log(f"{speeds[k]:.3f} m/s: " + ("verified" if entry.result else entry.failure))
             if entry.result is not None:

@@ -45,7 +45,24 @@ def solve_and_verify(
     on_progress: Callable[[Progress], None] | None = None,
     cancel: threading.Event | None = None,
 ) -> GaitResult:
-    """A verified optimum at ``speed``, or :class:`GaitFailure` saying why not."""
+    """A verified optimum at ``speed``, or :class:`GaitFailure` saying why not.
+
+    A warm start that fails (no optimum, or one that fails verification) is retried once
+    from the cold guess: a neighbour's optimum is a convenience, never a reason to fail.
+    """
+    if warm_start is not None:
+        try:
+            return _solve_once(solver, speed, warm_start, shape, on_progress, cancel)
+        except GaitFailure as exc:
+            if exc.reason == "cancelled":
+                raise
+            result = _solve_once(solver, speed, None, shape, on_progress, cancel)
+            result.solution.notes["warm_start_failed"] = f"from {warm_start.speed:.3f} m/s: {exc}"
+            return result
+    return _solve_once(solver, speed, None, shape, on_progress, cancel)
+
+
+def _solve_once(solver, speed, warm_start, shape, on_progress, cancel) -> GaitResult:
     try:
         solution = solver.solve(speed, warm_start=warm_start, shape=shape,
                                 on_progress=on_progress, cancel=cancel)

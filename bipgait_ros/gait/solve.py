@@ -21,6 +21,9 @@ from bipgait_ros.model.robot import RobotParams
 
 IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
+WARM_MAX_ITER = 400
+"""A warm start converges in tens of iterations; past this it is abandoned for a cold one."""
+
 WARM_MU_INIT = 1e-6
 """Initial barrier parameter of a warm start: near the earlier optimum's final mu."""
 
@@ -143,7 +146,8 @@ class GaitSolver:
         # primal-dual point with a small barrier parameter, so that it is not pushed
         # back into the interior.
         derivatives = {k: self._solver.get_function("nlp_" + k) for k in ("grad_f", "jac_g", "hess_l")}
-        warm_ipopt = dict(ipopt, mu_strategy="monotone", mu_init=WARM_MU_INIT, warm_start_init_point="yes",
+        warm_ipopt = dict(ipopt, max_iter=min(options.max_iter, WARM_MAX_ITER),
+                          mu_strategy="monotone", mu_init=WARM_MU_INIT, warm_start_init_point="yes",
                           warm_start_bound_push=1e-9, warm_start_slack_bound_push=1e-9,
                           warm_start_mult_bound_push=1e-9)
         self._warm_solver = ca.nlpsol(

@@ -94,15 +94,20 @@ class ReplayNode(Node):
 def run(bag: str, rate: float = 1.0, loop: bool = False, delay_s: float = 1.0,
         args=None) -> int:
     """Replay until done (or SIGINT/SIGTERM when looping); 0 when done."""
+    return _spin_replay(lambda: ReplayNode(bag, rate, loop, delay_s), args, drain=True)
+
+
+def _spin_replay(make_node, args, drain: bool = False) -> int:
+    """Spin a ReplayNode until its replay is done or the context shuts down."""
     rclpy.init(args=args)
     node = None
     executor = SingleThreadedExecutor()
     try:
-        node = ReplayNode(bag, rate, loop, delay_s)
+        node = make_node()
         executor.add_node(node)
         while rclpy.ok() and not node.replayer.done.is_set():
             executor.spin_once(timeout_sec=0.2)
-        if rclpy.ok():
+        if drain and rclpy.ok():
             time.sleep(0.5)  # let reliable/latched traffic drain
             node.get_logger().info(f"replayed {node.replayer.published} messages")
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -117,23 +122,8 @@ def run(bag: str, rate: float = 1.0, loop: bool = False, delay_s: float = 1.0,
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    executor = SingleThreadedExecutor()
-    try:
-        node = ReplayNode()
-        executor.add_node(node)
-        while rclpy.ok() and not node.replayer.done.is_set():
-            executor.spin_once(timeout_sec=0.2)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.replayer.stop()
-            node.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown()
-    return 0
+    """Node mode: ``python -m bipgait_ros.ros.replay --ros-args -p bag:=...``."""
+    return _spin_replay(ReplayNode, args)
 
 
 if __name__ == "__main__":

@@ -14,11 +14,11 @@ import hashlib
 import json
 import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from bipgait_ros.export.files import SolutionFileError, gait_summary, read_solution
+from bipgait_ros.export.files import (SolutionFileError, atomic_write_text, gait_summary, read_solution,
+                                      solution_record)
 
 FORMAT = "bipgait_ros.gait_cache/1"
 _FILE = re.compile(r"gait_v(\d{4,5})mmps_([0-9a-f]{16})\.json")
@@ -72,33 +72,13 @@ def make_key(speed: float, model_sha256: str, options) -> CacheKey:
     return CacheKey(speed_mm(speed), model_sha256, options_hash(options))
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write to a temporary file in the same folder, fsync, rename: all or nothing."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def entry_text(key: CacheKey, solution, cycle) -> str:
     """The JSON of a cache file: solution.json's fields, the key, the gait.json summary."""
     data = {
         "format": FORMAT,
         "key": {"mm_per_s": key.mm_per_s, "model_sha256": key.model_sha256,
                 "options_sha256": key.options_sha256},
-        "speed": solution.speed,
-        "model_sha256": key.model_sha256,
-        "options": solution.options.as_dict(),
-        "initial_guess": solution.initial_guess,
-        "solver": dict(solution.report.__dict__),
-        "z": [float(v) for v in solution.z],
+        **solution_record(solution, key.model_sha256),
         "summary": gait_summary(cycle, solution),
     }
     return json.dumps(data) + "\n"
