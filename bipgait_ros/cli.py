@@ -58,6 +58,18 @@ def run_request(args: argparse.Namespace) -> int:
 
 
 # --- bipgait solve -----------------------------------------------------------------
+def add_model_arguments(p: argparse.ArgumentParser) -> None:
+    """--knots-ds, --knots-ss, --robot: what defines the NLP, shared by solve and atlas."""
+    from bipgait_ros.service.settings import ServiceSettings
+
+    defaults = ServiceSettings()
+    p.add_argument("--knots-ds", type=int, default=defaults.knots_ds,
+                   help=f"spline knots in double support (default {defaults.knots_ds})")
+    p.add_argument("--knots-ss", type=int, default=defaults.knots_ss,
+                   help=f"spline knots in single support (default {defaults.knots_ss})")
+    p.add_argument("--robot", help="robot file (default: the packaged config/bip.yaml)")
+
+
 def add_solve_parser(subparsers) -> argparse.ArgumentParser:
     from bipgait_ros.service.settings import ServiceSettings
 
@@ -72,12 +84,8 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
         "(2 out of range, 4 infeasible, 5 solver failure, 6 verification failed).")
     p.add_argument("--speed", type=float, required=True, help="walking speed V, m/s")
     p.add_argument("--out", required=True, help="output directory (created if needed)")
-    p.add_argument("--knots-ds", type=int, default=defaults.knots_ds,
-                   help=f"spline knots in double support (default {defaults.knots_ds})")
-    p.add_argument("--knots-ss", type=int, default=defaults.knots_ss,
-                   help=f"spline knots in single support (default {defaults.knots_ss})")
+    add_model_arguments(p)
     p.add_argument("--warm-start", metavar="DIR0", help="an earlier output directory to start from")
-    p.add_argument("--robot", help="robot file (default: the packaged config/bip.yaml)")
     p.add_argument("--max-iter", type=int, default=3000, help="IPOPT iteration limit (default 3000)")
     p.add_argument("--min-speed", type=float, default=defaults.min_speed,
                    help=f"lowest accepted speed (default {defaults.min_speed})")
@@ -173,9 +181,6 @@ def run_solve(args: argparse.Namespace) -> int:
 
 # --- bipgait atlas -----------------------------------------------------------------
 def add_atlas_parser(subparsers) -> argparse.ArgumentParser:
-    from bipgait_ros.service.settings import ServiceSettings
-
-    defaults = ServiceSettings()
     p = subparsers.add_parser(
         "atlas",
         help="solve a sweep of speeds, each warm-started from its neighbour",
@@ -186,9 +191,7 @@ def add_atlas_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--start-speed", type=float, default=0.8,
                    help="where the sweep starts cold (default 0.8 m/s, the nearest listed speed)")
-    p.add_argument("--knots-ds", type=int, default=defaults.knots_ds)
-    p.add_argument("--knots-ss", type=int, default=defaults.knots_ss)
-    p.add_argument("--robot", help="robot file (default: the packaged config/bip.yaml)")
+    add_model_arguments(p)
     p.set_defaults(handler=run_atlas)
     return p
 

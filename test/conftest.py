@@ -262,3 +262,11 @@ def node_factory(ros_env, test_tmp_dir):
     yield start
     for proc in started:
         proc.stop(signal.SIGINT)
+
+
+@pytest.fixture(scope="session")
+def robot():
+    """The packaged robot (config/bip.yaml), loaded once for the physics and gait tests."""
+    from bipgait_ros.model.robot import load_robot
+
+    return load_robot()

@@ -8,12 +8,6 @@ from bipgait_ros.gait.nlp import GaitNLP
 from bipgait_ros.gait.phases import Phases
 from bipgait_ros.gait.splines import ClampedSpline, gauss_legendre_points
 from bipgait_ros.gait.transitions import SWAP, transition_postures
-from bipgait_ros.model.robot import load_robot
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_robot()
 
 
 @pytest.fixture(scope="module")

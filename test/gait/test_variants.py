@@ -9,16 +9,9 @@ from bipgait_ros.gait.nlp import GaitOptions
 from bipgait_ros.gait.pipeline import solve_and_verify
 from bipgait_ros.gait.slsqp import SlsqpSolver
 from bipgait_ros.gait.solve import GaitSolver
-from bipgait_ros.model.robot import load_robot
-from bipgait_ros.service.settings import packaged_robot_file
 
 SPEED = 1.3
 COARSE = dict(knots_ds=4, knots_ss=6, quadrature_per_interval=5)  # longer intervals: more Gauss points
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_robot(packaged_robot_file())
 
 
 @pytest.fixture(scope="module")

@@ -6,14 +6,8 @@ from scipy.integrate import solve_ivp
 
 from bipgait_ros.model.dynamics import SS_COORDS, BipedDynamics
 from bipgait_ros.model.kinematics import Kinematics
-from bipgait_ros.model.robot import load_robot
 
 UPRIGHT = np.array([0.0, 0.9, np.pi / 2, -np.pi / 2, -np.pi / 2, 0.0, -np.pi / 2, -np.pi / 2, 0.0])
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_robot()
 
 
 @pytest.fixture(scope="module")
