@@ -212,11 +212,13 @@ def test_replay_republishes_the_recorded_messages(gait_04, ros_node, ros_env, ve
     with AnyReader([bag]) as reader:
         conn = [c for c in reader.connections if c.topic == f"{NS}/joint_states"]
         recorded = [raw for _, _, raw in reader.messages(connections=conn)]
+    # --delay: discovery of the new publisher by our subscriber took over 2 s on a busy
+    # 2-core machine, and messages published before the match are (rightly) not received
     proc = subprocess.Popen([str(venv_bin / "bipgait"), "replay", str(bag), "--rate", "2",
-                             "--delay", "2"], env=ros_env, stdin=subprocess.DEVNULL,
+                             "--delay", "6"], env=ros_env, stdin=subprocess.DEVNULL,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        got = _collect(ros_node, f"{NS}/joint_states", JointState, 30.0, raw=True,
+        got = _collect(ros_node, f"{NS}/joint_states", JointState, 40.0, raw=True,
                        until=lambda g: len(g) >= len(recorded))
         out, _ = proc.communicate(timeout=30)
     finally:
