@@ -24,8 +24,6 @@ Every file is written to a temporary name in the target directory and renamed.
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,6 +34,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
+from bipgait_ros.export.files import atomic_write
 from bipgait_ros.gait.cycle import DOUBLE_SUPPORT, GaitCycle
 from bipgait_ros.gait.phases import obstacle_height
 from bipgait_ros.model.kinematics import Kinematics, unit
@@ -143,17 +142,8 @@ def body_points(robot, q: np.ndarray) -> dict[str, np.ndarray]:
 # -- file output ----------------------------------------------------------------------
 def _save(fig: Figure, path: Path) -> Path:
     FigureCanvasAgg(fig)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=DPI)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=DPI), binary=True)
     finally:
         fig.clf()
     return path

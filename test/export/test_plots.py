@@ -8,7 +8,7 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from bipgait_ros.export import plots
+from bipgait_ros.export import files, plots
 from bipgait_ros.model.kinematics import Kinematics
 
 from synthetic_gait import (  # noqa: E402
@@ -67,7 +67,7 @@ def test_failed_write_leaves_no_temp_file_and_no_target(cycle, tmp_path, monkeyp
     def boom(src, dst):
         raise OSError("disk full")
 
-    monkeypatch.setattr(plots.os, "replace", boom)
+    monkeypatch.setattr(files.os, "replace", boom)  # the shared atomic writer's rename
     with pytest.raises(OSError, match="disk full"):
         plots.write_plots(cycle, tmp_path)
     assert os.listdir(tmp_path) == []
