@@ -2,12 +2,14 @@
 processes:
 
 1. latency of a cached ``GetGait`` (p50 / p99 / max over ``--calls`` calls; the response
-   carries the whole period as a JointTrajectory),
+   carries the whole period as a JointTrajectory of ``trajectory_rate_hz`` points per
+   second, ``--trajectory-rate-hz``), beside an empty Trigger call (the round trip's floor),
 2. the stream at 200 Hz and 1 kHz for ``--seconds`` s each: achieved rate, dropped
    samples (gaps in the header stamps), inter-arrival jitter (|interval - 1/rate|,
    p50 / p99 / max) at the subscriber.
 
-Run: ``.venv/bin/python benchmarks/bench_node.py [--cache-dir DIR] [--json out.json]``.
+Run: ``.venv/bin/python benchmarks/bench_node.py [--cache-dir DIR] [--json out.json]
+[--trajectory-rate-hz 1000] [--settle-s 45]``.
 The node's first 0.4 m/s request solves (tens of seconds) unless ``--cache-dir`` already
 holds that gait. Uses its own ROS_DOMAIN_ID (201..230) and loopback discovery.
 """
@@ -108,15 +110,24 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--cache-dir", help="node cache dir (default: a temporary one)")
     ap.add_argument("--json", help="write the figures here")
+    ap.add_argument("--settle-s", type=float, default=0.0,
+                    help="wait this long after the node is up before measuring (its solver "
+                         "worker builds its solver, one core for 15-30 s, at start; default 0)")
+    ap.add_argument("--trajectory-rate-hz", type=float,
+                    help="the node's trajectory_rate_hz (points per second of the response's "
+                         "JointTrajectory; default: config/bipgait_node.yaml's)")
     args = ap.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="bipgait-bench-"))
     cache = Path(args.cache_dir) if args.cache_dir else tmp / "cache"
     os.environ["ROS_LOG_DIR"] = str(tmp / "ros_log")
     log = open(tmp / "node.log", "wb")
+    params = ["-p", f"cache_dir:={cache}", "-p", f"bag_dir:={tmp / 'bags'}",
+              "-p", "stream_on_success:=false"]
+    if args.trajectory_rate_hz is not None:
+        params += ["-p", f"trajectory_rate_hz:={float(args.trajectory_rate_hz)!r}"]
     node_proc = subprocess.Popen(
         [str(VENV_BIN / "bipgait_node"), "--ros-args", "--params-file",
-         str(REPO / "config" / "bipgait_node.yaml"), "-p", f"cache_dir:={cache}",
-         "-p", f"bag_dir:={tmp / 'bags'}", "-p", "stream_on_success:=false"],
+         str(REPO / "config" / "bipgait_node.yaml"), *params],
         env=dict(os.environ), stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
     import rclpy
     from rclpy.node import Node
@@ -130,12 +141,14 @@ def main(argv=None) -> int:
         client = node.create_client(GetGait, "/bipgait/get_gait")
         if not client.wait_for_service(timeout_sec=60):
             raise RuntimeError("node did not come up: " + (tmp / "node.log").read_text())
+        time.sleep(args.settle_s)
         t0 = time.perf_counter()
         first = call(node, client, GetGait.Request(speed=0.4))
         out["first_request_s"] = time.perf_counter() - t0
         out["first_from_cache"] = first.from_cache
         assert first.success, first.message
         out["trajectory_points"] = len(first.trajectory.points)
+        out["trajectory_rate_hz"] = args.trajectory_rate_hz or "config default"
         lat = []
         for _ in range(args.calls):
             t = time.perf_counter()
@@ -144,6 +157,19 @@ def main(argv=None) -> int:
             assert r.from_cache
         out["cached_get_gait_ms"] = {k: 1e3 * v for k, v in percentiles(lat).items()} | {
             "calls": args.calls}
+        # the floor of a service round trip through this node and client: an empty
+        # std_srvs/Trigger (~/stop_stream; nothing is streaming)
+        from std_srvs.srv import Trigger
+
+        stop = node.create_client(Trigger, "/bipgait/stop_stream")
+        stop.wait_for_service(timeout_sec=20)
+        trig = []
+        for _ in range(args.calls):
+            t = time.perf_counter()
+            call(node, stop, Trigger.Request())
+            trig.append(time.perf_counter() - t)
+        node.destroy_client(stop)
+        out["trigger_round_trip_ms"] = {k: 1e3 * v for k, v in percentiles(trig).items()}
         # the floor set by rclpy's message conversion alone (no DDS), in this process:
         # Python -> CDR as the node's send_response does, CDR -> Python as the client does
         from rclpy.serialization import deserialize_message, serialize_message

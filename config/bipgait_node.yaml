@@ -12,6 +12,8 @@ bipgait:
     cache_dir: ""           # solved gaits; "" = $XDG_CACHE_HOME/bipgait_ros (~/.cache/bipgait_ros)
     bag_dir: ""             # rosbag2 recordings; "" = <cache_dir>/bags
     stream_rate_hz: 200.0   # Hz, rate of the streamed references and of the recorded bags
+    trajectory_rate_hz: 100.0  # Hz, points of the served JointTrajectory (response, latched
+                            # ~/trajectory, bags' trajectory), exact pos/vel/acc; 0 < rate <= 1000
     stream_on_success: true # start streaming a gait as soon as a request served it
     bag_periods: 1          # gait periods recorded in each bag
     knots_ds: 5             # spline knots, double-support phase

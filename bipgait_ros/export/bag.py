@@ -20,8 +20,9 @@ topic                      type                                offered QoS
 
 The streamed topics hold one message per stream sample t_k = k / rate over
 [0, n_periods P) (half-open, so a looped replay is seamless); ``~/trajectory`` holds
-one message, the whole period, stamped at the start time. Every message's log time
-(and publish time) equals its header stamp: start_time_ns + round(t_k 1e9).
+one message, the whole period (one point per sample of the ``trajectory`` period
+passed, by default the period's own grid), stamped at the start time. Every message's
+log time (and publish time) equals its header stamp: start_time_ns + round(t_k 1e9).
 
 What the MCAP file carries, as rosbag2's own MCAP storage plugin writes it:
 
@@ -343,6 +344,7 @@ def write_gait_bag(
     namespace: str = DEFAULT_NAMESPACE,
     custom_data: dict | None = None,
     compress: bool = False,
+    trajectory: RosPeriod | None = None,
 ) -> Path:
     """Record ``n_periods`` periods of the gait, streamed at ``rate_hz``, as a rosbag2 bag
     ``<parent_dir>/<name>`` and return its path.
@@ -352,7 +354,10 @@ def write_gait_bag(
     linear) with the base x advancing 2 step lengths per period. ``custom_data``
     (string -> string) goes into metadata.yaml's ``custom_data`` after the gait's own
     entries. ``compress`` uses zstd MCAP chunks (default: uncompressed, rosbag2's
-    default). Raises ValueError for a bad name or arguments, FileExistsError when the
+    default). ``trajectory``: the period the one ``trajectory`` message carries, one
+    point per sample (default ``period`` itself; the server passes
+    :func:`ros_convention.trajectory_period`, the same as its answers' trajectory).
+    Raises ValueError for a bad name or arguments, FileExistsError when the
     bag exists already; leaves nothing behind on failure.
     """
     validate_bag_name(name)
@@ -418,7 +423,8 @@ def write_gait_bag(
                 writer.write_message(tp["name"], schemas[tp["type"]], msg,
                                      log_time=stamp, publish_time=stamp, sequence=seq)
 
-            put("trajectory", joint_trajectory_msg(period, stamp_ns=start_time_ns),
+            put("trajectory", joint_trajectory_msg(trajectory if trajectory is not None
+                                                   else period, stamp_ns=start_time_ns),
                 start_time_ns, 0)
             for i, stamp in enumerate(stamps):
                 put("joint_states", joint_state_msg(stream, i, stamp), stamp, i)

@@ -83,7 +83,7 @@ whatever the cycle's force array holds.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -344,6 +344,19 @@ def junction_mismatch(cycle: GaitCycle) -> dict:
 
 
 # --------------------------------------------------------------------------- sampling
+def _cells(tg: np.ndarray, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(i0, w): the grid interval [tg[i0], tg[i0 + 1]] of each time in ``local`` (clamped
+    to the grid) and the fraction w in [0, 1] of the way through it, snapped to 0 or 1
+    within 1 ns of a node (so that divisors of the grid reproduce its samples exactly)."""
+    local = np.clip(local, tg[0], tg[-1])
+    i0 = np.clip(np.searchsorted(tg, local, side="right") - 1, 0, len(tg) - 2)
+    h = tg[i0 + 1] - tg[i0]
+    w = (local - tg[i0]) / h
+    w = np.where(np.abs(w * h) < _TIME_SNAP, 0.0, w)
+    w = np.where(np.abs((1.0 - w) * h) < _TIME_SNAP, 1.0, w)
+    return i0, w
+
+
 def sample(period: RosPeriod, times, *, loop: bool = True) -> RosPeriod:
     """Evaluate the period at arbitrary ``times`` (s from the start of the first period).
 
@@ -367,13 +380,7 @@ def sample(period: RosPeriod, times, *, loop: bool = True) -> RosPeriod:
     else:
         p_idx = np.zeros_like(times)
         local = np.clip(times, 0.0, float(period.t[-1]))
-    tg = period.t
-    local = np.clip(local, tg[0], tg[-1])
-    i0 = np.clip(np.searchsorted(tg, local, side="right") - 1, 0, len(tg) - 2)
-    w = (local - tg[i0]) / (tg[i0 + 1] - tg[i0])
-    # Snap to nodes so that divisors of the grid reproduce it exactly.
-    w = np.where(np.abs(w * (tg[i0 + 1] - tg[i0])) < _TIME_SNAP, 0.0, w)
-    w = np.where(np.abs((1.0 - w) * (tg[i0 + 1] - tg[i0])) < _TIME_SNAP, 1.0, w)
+    i0, w = _cells(period.t, local)
     nearest = np.where(w < 0.5, i0, i0 + 1)
 
     out = {}
@@ -425,6 +432,55 @@ def resample(period: RosPeriod, rate_hz: float, *, include_end: bool = True) -> 
     if include_end and end - times[-1] > _TIME_SNAP:
         times = np.append(times, end)
     return sample(period, np.minimum(times, end), loop=False)
+
+
+# Quintic Hermite basis on s in [0, 1], as coefficients of s^0 .. s^5 (rows): the
+# weights of y0, h v0, h^2 a0, y1, h v1, h^2 a1 (h the interval's length).
+_QUINTIC_BASIS = np.array([
+    [1.0, 0.0, 0.0, -10.0, 15.0, -6.0],
+    [0.0, 1.0, 0.0, -6.0, 8.0, -3.0],
+    [0.0, 0.0, 0.5, -1.5, 1.5, -0.5],
+    [0.0, 0.0, 0.0, 10.0, -15.0, 6.0],
+    [0.0, 0.0, 0.0, -4.0, 7.0, -3.0],
+    [0.0, 0.0, 0.0, 0.5, -1.0, 0.5],
+])
+
+
+def _quintic_joints(period: RosPeriod, times: np.ndarray):
+    """Joint (position, velocity, acceleration) at ``times`` in [0, P]: on each interval
+    of the period's grid, the quintic that matches the position, velocity and
+    acceleration samples at both ends, and its first two derivatives. The samples are
+    the splines' exact values; a piecewise cubic (the spline between its knots) is
+    reproduced to rounding, derivatives included, and a time on a node gets that node's
+    samples exactly."""
+    i0, w = _cells(period.t, times)
+    h = (period.t[i0 + 1] - period.t[i0])[:, None]
+    s, p = w[:, None], np.arange(6)
+    ends = [period.position[i0], period.velocity[i0], period.acceleration[i0],
+            period.position[i0 + 1], period.velocity[i0 + 1], period.acceleration[i0 + 1]]
+    order = (0, 1, 2, 0, 1, 2)  # time derivative each end value stands for
+    out = []
+    for d, falling in enumerate((np.ones(6), p, p * (p - 1))):  # d^d/ds^d of s^p
+        weights = np.where(p >= d, falling * s ** np.maximum(p - d, 0), 0.0) @ _QUINTIC_BASIS.T
+        out.append(sum(weights[:, k:k + 1] * h ** (order[k] - d) * ends[k] for k in range(6)))
+    return tuple(out)
+
+
+def trajectory_period(period: RosPeriod, rate_hz: float) -> RosPeriod:
+    """One period as the JointTrajectory carries it: the points k / rate_hz, k = 0, 1, ...
+    below P, and P itself (so that a looped trajectory closes; the last interval may be
+    shorter), as :func:`resample` with ``include_end``.
+
+    Joint positions, velocities and accelerations are the splines' own values at those
+    instants: the quintic Hermite interpolant of the period's exact position, velocity
+    and acceleration samples (:func:`_quintic_joints`), not a linear interpolation and
+    not finite differences; at instants on the period's grid they are its samples
+    exactly. Effort and the other fields are interpolated linearly (:func:`sample`).
+    """
+    coarse = resample(period, rate_hz, include_end=True)
+    position, velocity, acceleration = _quintic_joints(period, coarse.t)
+    return replace(coarse, position=_readonly(position), velocity=_readonly(velocity),
+                   acceleration=_readonly(acceleration))
 
 
 # --------------------------------------------------------------------------- messages
@@ -505,7 +561,8 @@ def odometry_msg(period: RosPeriod, i: int, stamp_ns: int) -> dict:
 def joint_trajectory_msg(period: RosPeriod, *, stamp_ns: int = 0, frame_id: str = "") -> dict:
     """trajectory_msgs/JointTrajectory content of the whole period, as plain data.
 
-    One point per sample of ``period`` (use :func:`resample` first for a coarser grid):
+    One point per sample of ``period`` (the node and the bags pass
+    :func:`trajectory_period`, the period at ``trajectory_rate_hz``):
     positions, velocities and accelerations (the exact derivatives carried by the
     cycle, so joint_trajectory_controller interpolates quintically) and effort (the
     optimal torques), ``time_from_start`` = t. ``stamp_ns`` = 0 means "start now" for
@@ -560,7 +617,7 @@ def fill_message(msg, data: dict):
 __all__ = [
     "JOINT_NAMES", "ODOM_FRAME", "BASE_FRAME", "L_SOLE_FRAME", "R_SOLE_FRAME",
     "WRENCH_FIELDS", "RosPeriod", "ros_period_from_cycle", "junction_mismatch",
-    "sample", "resample", "stream_times", "joint_state_msg", "wrench_msg",
+    "sample", "resample", "trajectory_period", "stream_times", "joint_state_msg", "wrench_msg",
     "odometry_msg", "joint_trajectory_msg", "fill_message", "time_msg", "seconds_to_ns",
     "paper_relative_angles", "paper_relative_rates", "sole_wrench",
     "base_twist_in_base", "wrap_angle", "DOUBLE_SUPPORT", "SINGLE_SUPPORT",

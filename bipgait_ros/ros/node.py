@@ -49,6 +49,8 @@ PARAMETER_HELP = {
     "cache_dir": 'solved gaits; "" = $XDG_CACHE_HOME/bipgait_ros',
     "bag_dir": 'rosbag2 recordings; "" = <cache_dir>/bags',
     "stream_rate_hz": "rate of the streamed references and of the recorded bags, Hz",
+    "trajectory_rate_hz": "points per second of the served JointTrajectory (response, "
+                          "latched ~/trajectory, bags), 0 < rate <= 1000 Hz",
     "knots_ds": "spline knots of the double-support phase",
     "knots_ss": "spline knots of the single-support phase",
     "max_iter": "IPOPT iteration limit",
@@ -149,15 +151,16 @@ class GaitNode(Node):
 
     # ----------------------------------------------------------------- answers
     def _trajectory_of(self, answer):
-        """The answer's JointTrajectory, built once per gait."""
+        """The answer's JointTrajectory (``answer.trajectory``: the period at
+        ``trajectory_rate_hz``), built once per gait and rate."""
         mm = answer.key.mm_per_s
         with self._traj_lock:
             cached = self._trajectories.get(mm)
-            if cached is not None and cached[0] is answer.period:
+            if cached is not None and cached[0] is answer.trajectory:
                 return cached[1]
-        msg = trajectory_message(answer.period)
+        msg = trajectory_message(answer.trajectory)
         with self._traj_lock:
-            self._trajectories[mm] = (answer.period, msg)
+            self._trajectories[mm] = (answer.trajectory, msg)
         return msg
 
     def _served(self, answer):

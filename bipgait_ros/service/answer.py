@@ -17,7 +17,9 @@ class GaitAnswer:
     ``figures`` holds the figures under their ROS field names (``step_length``,
     ``step_time``, ``j``, ``max_violation``, ``solve_time_s``, ...), ``peak_torque`` the
     peak |effort| per ROS joint name over the period, ``cycle`` the verified GaitCycle
-    and ``period`` its RosPeriod (None unless ``success``), ``reason`` the failure's
+    and ``period`` its RosPeriod (None unless ``success``), ``trajectory`` that period
+    as the JointTrajectory serves it (resampled at ``trajectory_rate_hz``; the bag's
+    ``trajectory`` topic holds the same), ``reason`` the failure's
     kind (``out_of_range``, ``infeasible``, ``solver_failure``, ``verification_failed``,
     ``cancelled``) when it failed.
     """
@@ -32,6 +34,7 @@ class GaitAnswer:
     peak_torque: dict[str, float] = field(default_factory=dict)
     cycle: Any = None
     period: Any = None
+    trajectory: Any = None
     key: Any = None
     reason: str = ""
 

@@ -16,6 +16,9 @@ record, answer.
 4. A verified optimum is stored (memory, then disk, atomically) and recorded as a
    rosbag2 bag whose name the server chooses; a failure is answered with the solver's
    reason and is neither cached nor recorded.
+5. The answer carries the period as the JointTrajectory serves it: resampled at
+   ``trajectory_rate_hz`` (:func:`~bipgait_ros.export.ros_convention.trajectory_period`,
+   built once per gait and rate); the bag's ``trajectory`` topic holds the same one.
 
 Unwritable cache or bag directories are reported in the answer's message and the log;
 the gait is still served (from memory).
@@ -58,9 +61,9 @@ class CacheEntry:
     peak_torque: dict
     cache_path: str = ""
     bag_path: str = ""
-    bag_rate_hz: float = 0.0
     bag_error: str = ""
     warm_from: float | None = None
+    trajectory: tuple | None = None  # (rate_hz, the period resampled for the JointTrajectory)
 
 
 @dataclass
@@ -78,9 +81,15 @@ class _Flight:
     last_progress: TaskProgress | None = None
 
 
-def bag_name(key: cachemod.CacheKey, rate_hz: float, n_periods: int) -> str:
-    """The server's name for the recording of a gait: never derived from client text."""
-    name = f"gait_v{key.mm_per_s:04d}mmps_{key.short}_{float(rate_hz):g}hz"
+def bag_name(key: cachemod.CacheKey, rate_hz: float, n_periods: int,
+             trajectory_rate_hz: float) -> str:
+    """The server's name for the recording of a gait: never derived from client text.
+
+    Everything that changes the bag's content is in the name (the stream rate, the
+    trajectory's point rate ``t<rate>hz``, the number of periods), so a bag recorded
+    with other settings is never reused for an answer it does not match."""
+    name = (f"gait_v{key.mm_per_s:04d}mmps_{key.short}_{float(rate_hz):g}hz"
+            f"_t{float(trajectory_rate_hz):g}hz")
     return name if n_periods == 1 else f"{name}_x{int(n_periods)}"
 
 
@@ -185,8 +194,8 @@ class GaitService:
             if entry is not None:
                 with self._lock:
                     self.stats["cache_hits"] += 1
-                self._ensure_bag(entry)
-                return self._answer(entry, from_cache=True)
+                self._ensure_bag(entry, settings)
+                return self._answer(entry, settings, from_cache=True)
         return self._solve(key, recompute, on_progress, cancel)
 
     def cached_speeds(self) -> list[float]:
@@ -346,47 +355,67 @@ class GaitService:
             self._memory[key.mm_per_s] = entry
             if entry.cache_path:
                 self._disk[key.mm_per_s] = Path(entry.cache_path)
-        self._ensure_bag(entry)
+        settings = self.settings
+        self._ensure_bag(entry, settings)
         rep = result.solution.report
         how = f"warm-started from {fmt_speed(flight.warm_from)} m/s" if flight.warm_from is not None \
             else "cold start"
         msg = (f"solved {fmt_speed(key.speed)} m/s ({how}): IPOPT {rep.status}, "
                f"{rep.iterations} iterations, {rep.solve_time_s:.2f} s; verified on the 1 kHz grid")
         self._log(logging.INFO, f"{msg}; cache {entry.cache_path or '-'}; bag {entry.bag_path or '-'}")
-        return self._answer(entry, from_cache=False, message=msg, extra_notes=notes)
+        return self._answer(entry, settings, from_cache=False, message=msg, extra_notes=notes)
+
+    # ----------------------------------------------------------------- trajectory
+    def trajectory_of(self, entry: CacheEntry, rate_hz: float):
+        """The entry's period resampled for the JointTrajectory at ``rate_hz``
+        (:func:`~bipgait_ros.export.ros_convention.trajectory_period`), built once per
+        rate: answers at one rate share one object (the node builds its message once)."""
+        from bipgait_ros.export.ros_convention import trajectory_period
+
+        rate_hz = float(rate_hz)
+        held = entry.trajectory
+        if held is not None and held[0] == rate_hz:
+            return held[1]
+        trajectory = trajectory_period(entry.period, rate_hz)
+        entry.trajectory = (rate_hz, trajectory)
+        return trajectory
 
     # ----------------------------------------------------------------- recording
-    def _ensure_bag(self, entry: CacheEntry) -> None:
-        """Record the entry's bag at the current stream rate, or reuse the existing one."""
+    def _ensure_bag(self, entry: CacheEntry, settings: ServiceSettings) -> None:
+        """Record the entry's bag with these settings (stream rate, trajectory rate,
+        periods), or reuse the existing one of that name."""
         from bipgait_ros.export.bag import write_gait_bag
 
-        rate = float(self.settings.stream_rate_hz)
-        periods = int(self.settings.bag_periods)
-        if entry.bag_path and entry.bag_rate_hz == rate and os.path.isdir(entry.bag_path):
-            return
+        rate = float(settings.stream_rate_hz)
+        traj_rate = float(settings.trajectory_rate_hz)
+        periods = int(settings.bag_periods)
         if self.bag_dir_error:
-            entry.bag_path, entry.bag_rate_hz = "", 0.0
+            entry.bag_path = ""
             return
-        name = bag_name(entry.key, rate, periods)
+        name = bag_name(entry.key, rate, periods, traj_rate)
         path = self.bag_dir / name
+        if entry.bag_path == str(path) and os.path.isdir(entry.bag_path):
+            return
         with self._bag_lock:  # one writer per bag name
             if not (path / "metadata.yaml").is_file():
                 try:
                     write_gait_bag(entry.period, self.bag_dir, name, rate_hz=rate, n_periods=periods,
+                                   trajectory=self.trajectory_of(entry, traj_rate),
                                    custom_data={"bipgait.cache_key": entry.key.digest,
-                                                "bipgait.model_sha256": self.model_sha256})
+                                                "bipgait.model_sha256": self.model_sha256,
+                                                "bipgait.trajectory_rate_hz": repr(traj_rate)})
                 except FileExistsError:
                     pass
                 except OSError as exc:
                     self._log(logging.ERROR, f"cannot record the bag {path}: {exc}")
-                    entry.bag_path, entry.bag_rate_hz = "", 0.0
+                    entry.bag_path = ""
                     entry.bag_error = str(exc)
                     return
-            entry.bag_path, entry.bag_rate_hz = str(path), rate
+            entry.bag_path = str(path)
 
     # ----------------------------------------------------------------- answers
-    def _answer(self, entry: CacheEntry, *, from_cache: bool, message: str = "",
-                extra_notes=()) -> GaitAnswer:
+    def _answer(self, entry: CacheEntry, settings: ServiceSettings, *, from_cache: bool,
+                message: str = "", extra_notes=()) -> GaitAnswer:
         notes = list(extra_notes)
         if not entry.bag_path:
             why = self.bag_dir_error or entry.bag_error or "not written"
@@ -407,6 +436,7 @@ class GaitService:
             peak_torque=dict(entry.peak_torque),
             cycle=entry.cycle,
             period=entry.period,
+            trajectory=self.trajectory_of(entry, settings.trajectory_rate_hz),
             key=entry.key,
         )
 

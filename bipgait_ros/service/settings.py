@@ -23,6 +23,11 @@ class InvalidSettings(ValueError):
     """Settings the service cannot run with; ``str()`` says which and what is valid."""
 
 
+PERIOD_SAMPLE_RATE_HZ = 1000.0
+"""The rate a served gait period is sampled at (the 1 kHz verification grid of
+``gait.verify.sample_and_verify``): the highest ``trajectory_rate_hz``."""
+
+
 @dataclass(frozen=True)
 class ServiceSettings:
     """What the node is configured with (same names as its ROS parameters).
@@ -30,6 +35,9 @@ class ServiceSettings:
     Empty strings mean "the default": ``robot_file`` the packaged ``config/bip.yaml``,
     ``cache_dir`` ``$XDG_CACHE_HOME/bipgait_ros`` (``~/.cache/bipgait_ros``),
     ``bag_dir`` ``<cache_dir>/bags``. Use the ``resolved_*`` methods for real paths.
+    ``stream_rate_hz`` is the rate of the streams and of the bags' stream topics,
+    ``trajectory_rate_hz`` the point rate of the served JointTrajectory (response,
+    latched ``~/trajectory`` and the bags' ``trajectory``).
     """
 
     min_speed: float = 0.1
@@ -38,6 +46,7 @@ class ServiceSettings:
     cache_dir: str = ""
     bag_dir: str = ""
     stream_rate_hz: float = 200.0
+    trajectory_rate_hz: float = 100.0
     knots_ds: int = 5
     knots_ss: int = 9
     max_iter: int = 3000
@@ -59,8 +68,14 @@ class ServiceSettings:
         """Return self if usable, else raise :class:`InvalidSettings`."""
         for name in ("min_speed", "max_speed", "stream_rate_hz"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            if not _positive_finite(value):
                 raise InvalidSettings(f"{name} = {value!r} must be a positive finite number")
+        rate = self.trajectory_rate_hz
+        if not (_positive_finite(rate) and rate <= PERIOD_SAMPLE_RATE_HZ):
+            raise InvalidSettings(
+                f"trajectory_rate_hz = {rate!r} is out of range: it must be a number with "
+                f"0 < trajectory_rate_hz <= {PERIOD_SAMPLE_RATE_HZ:g} Hz (at most the "
+                "period's own sample rate)")
         if self.min_speed > self.max_speed:
             raise InvalidSettings(
                 f"min_speed = {self.min_speed} is above max_speed = {self.max_speed}; "
@@ -98,6 +113,11 @@ class ServiceSettings:
 
     def resolved_bag_dir(self) -> Path:
         return Path(self.bag_dir).expanduser() if self.bag_dir else self.resolved_cache_dir() / "bags"
+
+
+def _positive_finite(value) -> bool:
+    return (isinstance(value, (int, float)) and not isinstance(value, bool)
+            and math.isfinite(value) and value > 0)
 
 
 def load_robot_for(settings: ServiceSettings):

@@ -143,8 +143,42 @@ def test_bag_reads_back_with_rosbags(gait_04):
     assert np.allclose(np.diff(stamps), 5e6, atol=1)
     # first sample = first trajectory point = the response's trajectory
     assert np.allclose(js[0][1].position, tr.points[0].positions)
-    assert np.allclose(tr.points[0].positions, response.trajectory.points[0].positions)
-    assert len(tr.points) == len(response.trajectory.points)
+    # the bag's trajectory is the response's: trajectory_rate_hz (100 Hz) points + the end
+    n_traj = math.ceil(period * 100.0 - 1e-6) + 1
+    assert len(tr.points) == len(response.trajectory.points) == n_traj
+    assert np.array_equal(_points(tr), _points(response.trajectory))
+    times = _points(tr)[:, -1]
+    assert np.allclose(np.diff(times[:-1]), 0.01, atol=1e-9)
+    assert times[-1] == pytest.approx(period, abs=1e-9)
+
+
+def _points(trajectory) -> np.ndarray:
+    """One row per point: positions, velocities, accelerations, effort, time_from_start."""
+    return np.array([[*p.positions, *p.velocities, *p.accelerations, *p.effort,
+                      p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec]
+                     for p in trajectory.points])
+
+
+def test_latched_trajectory_is_the_response_s(gait_04, call_get_gait, ros_node):
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from trajectory_msgs.msg import JointTrajectory
+
+    response = call_get_gait(0.4)  # (re)starts the stream of 0.4 m/s, latching its trajectory
+    assert response.success and response.from_cache
+    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    got = []
+    sub = ros_node.create_subscription(JointTrajectory, f"{NS}/trajectory", got.append, qos)
+    try:
+        import rclpy
+
+        end = time.monotonic() + 20.0
+        while time.monotonic() < end and not got:
+            rclpy.spin_once(ros_node, timeout_sec=0.05)
+    finally:
+        ros_node.destroy_subscription(sub)
+    assert got, "nothing latched on ~/trajectory"
+    assert np.array_equal(_points(got[-1]), _points(response.trajectory))
 
 
 def _collect(ros_node, topic, msg_type, seconds, qos_depth=2000, raw=False, until=None):

@@ -52,8 +52,8 @@ def test_cli_request_without_node_times_out(ros_env, venv_bin):
     assert "did not appear within 1 s" in done.stderr
 
 
-def test_parameter_change_to_an_invalid_range_is_refused(bipgait_node, ros_node,
-                                                         call_get_gait):
+def _set_double_parameter(ros_node, name: str, value: float):
+    """set_parameters on the session node; the SetParametersResult."""
     import rclpy
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
@@ -61,14 +61,26 @@ def test_parameter_change_to_an_invalid_range_is_refused(bipgait_node, ros_node,
     client = ros_node.create_client(SetParameters, "/bipgait/set_parameters")
     try:
         assert client.wait_for_service(timeout_sec=20.0)
-        value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=5.0)
+        pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
         future = client.call_async(
-            SetParameters.Request(parameters=[Parameter(name="min_speed", value=value)]))
+            SetParameters.Request(parameters=[Parameter(name=name, value=pv)]))
         rclpy.spin_until_future_complete(ros_node, future, timeout_sec=20.0)
-        result = future.result().results[0]
+        return future.result().results[0]
     finally:
         ros_node.destroy_client(client)
+
+
+def test_parameter_change_to_an_invalid_range_is_refused(bipgait_node, ros_node,
+                                                         call_get_gait):
+    result = _set_double_parameter(ros_node, "min_speed", 5.0)
     assert result.successful is False
     assert "min_speed" in result.reason and "max_speed" in result.reason
     # unchanged: the range is still 0.1 to 2.0
     assert VALID_RANGE in call_get_gait(0.0).message
+
+
+def test_invalid_trajectory_rate_is_refused_with_the_range(bipgait_node, ros_node):
+    result = _set_double_parameter(ros_node, "trajectory_rate_hz", 2000.0)
+    assert result.successful is False
+    assert "0 < trajectory_rate_hz <= 1000 Hz" in result.reason, result.reason
+    assert _set_double_parameter(ros_node, "trajectory_rate_hz", 100.0).successful  # the default

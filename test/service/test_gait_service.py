@@ -36,7 +36,7 @@ def test_solve_then_cache_memory_and_disk(make_service, fake_pool, tmp_path, sol
     assert data["summary"]["verified"] is True and data["model_sha256"] == svc.model_sha256
     bag = first.bag_path
     assert bag and os.path.isfile(os.path.join(bag, "metadata.yaml"))
-    assert os.path.basename(bag) == bag_name(svc.key_for(0.4), 200.0, 1)
+    assert os.path.basename(bag) == bag_name(svc.key_for(0.4), 200.0, 1, 100.0)
 
     again = svc.get_gait(0.4004)  # same key: 1 mm/s resolution
     assert again.success and again.from_cache and again.bag_path == bag
@@ -166,11 +166,14 @@ def test_read_only_bag_directory(make_service, tmp_path):
 
 def test_bag_names_come_from_the_server():
     key = cachemod.CacheKey(400, "a" * 64, "b" * 64)
-    name = bag_name(key, 200.0, 1)
-    assert name.startswith("gait_v0400mmps_") and name.endswith("_200hz")
+    name = bag_name(key, 200.0, 1, 100.0)
+    assert name.startswith("gait_v0400mmps_") and name.endswith("_200hz_t100hz")
     from bipgait_ros.export.bag import validate_bag_name
     assert validate_bag_name(name) == name
-    assert bag_name(key, 1000.0, 3).endswith("_1000hz_x3")
+    assert bag_name(key, 1000.0, 3, 12.5).endswith("_1000hz_t12.5hz_x3")
+    assert validate_bag_name(bag_name(key, 1000.0, 3, 12.5))
+    # bags whose trajectory differs never share a name
+    assert bag_name(key, 200.0, 1, 50.0) != name
 
 
 def test_key_resolution_and_identity():
