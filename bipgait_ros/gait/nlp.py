@@ -31,6 +31,11 @@ from bipgait_ros.model.robot import RobotParams
 DENSE_JOINT_CHECKS = 16
 """Instants per spline interval at which the splined legs' joint bounds are imposed."""
 
+PHASES = ("double_support", "single_support")
+
+OBSTACLE_SCALE = 0.05
+"""m: the scale of obstacle margins (eq. 35)."""
+
 ACCEL_SCALE = 10.0
 """rad/s^2 (and m/s^2): the scale of acceleration-continuity residuals."""
 
@@ -91,6 +96,12 @@ class _Constraints:
         return ca.vertcat(*self.exprs), np.concatenate(self.lb), np.concatenate(self.ub), np.array(self.family)
 
 
+def _row_slices(names, sizes) -> dict:
+    """{name: slice of rows} for blocks of ``sizes`` rows stacked in ``names`` order."""
+    ends = np.cumsum(sizes)
+    return {k: slice(int(e - n), int(e)) for k, n, e in zip(names, sizes, ends)}
+
+
 class GaitNLP:
     """The NLP for one robot and one set of options; solvable at any speed."""
 
@@ -104,6 +115,7 @@ class GaitNLP:
         self.ds_coords = self.phases.ds_coords
         self.spline_ds = ClampedSpline(options.knots_ds)
         self.spline_ss = ClampedSpline(options.knots_ss)
+        self.output_rows = {}
         n_ds_free = (options.knots_ds - 2) * len(self.ds_coords)
         n_ss_free = (options.knots_ss - 2) * len(SS_COORDS)
         self.n_w = 2 + len(X_B_NAMES) + n_ds_free + n_ss_free
@@ -168,11 +180,13 @@ class GaitNLP:
 
     def _build(self):
         r, o = self.robot, self.options
-        # The point functions are SX; the NLP is an MX graph that calls them mapped over
-        # the instants of each phase. The spline values at those instants are lifted
-        # into the unknowns (z = (w, Y_DS, Y_SS), with Y = b(tau) P(w) as equality
-        # constraints), so each instant's torques depend on its own few unknowns and
-        # the constraint Jacobian and Lagrangian Hessian stay sparse and cheap.
+        # The point functions are SX, expanded into one SX graph over the instants of
+        # each phase. Two layers of intermediate unknowns keep the constraint Jacobian
+        # and the Lagrangian Hessian sparse and the KKT matrix banded (issue 6): the
+        # B-spline control points C of each phase (spline data P(w) = K C) and the
+        # spline values Y = N(tau) C at the instants, where N has four non-zeros per
+        # row. So z = (w, C_DS, Y_DS, C_SS, Y_SS); each instant's torques depend on its
+        # own Y, on T and l_s, and Y on four control points.
         w_sx, speed_sx = ca.SX.sym("w", self.n_w), ca.SX.sym("speed")
         self.spline_data_function = ca.Function(
             "spline_data", [w_sx, speed_sx], list(self.spline_data(w_sx, speed_sx)),
@@ -184,46 +198,33 @@ class GaitNLP:
                 ("double_support", self.spline_ds, len(self.ds_coords), o.checks_per_interval_ds),
                 ("single_support", self.spline_ss, len(SS_COORDS), o.checks_per_interval_ss)):
             tau, gauss, weights = self._instants(spline.n_knots, checks)
-            basis = np.vstack([spline.basis(tau, d) for d in (0, 1, 2)])  # (3N, n+2)
-            n = len(tau)
-            self.lifted[phase] = dict(slice=slice(offset, offset + 3 * dim * n), dim=dim, n=n,
-                                      gauss=gauss, weights=weights, basis=basis)
+            basis = np.vstack([spline.local_basis(tau, d) for d in (0, 1, 2)])  # (3N, n+2)
+            n, n_c = len(tau), spline.n_params * dim
+            control = slice(offset, offset + n_c)
+            offset += n_c
+            self.lifted[phase] = dict(control=control, slice=slice(offset, offset + 3 * dim * n), dim=dim, n=n,
+                                      gauss=gauss, weights=weights, basis=basis,
+                                      control_map=spline.control_map())
             offset += 3 * dim * n
         self.n_z = offset
 
         z = ca.SX.sym("z", self.n_z)
         speed = ca.SX.sym("speed")
-        w = z[: self.n_w]
-        p_ds, p_ss, t_ds, t_ss, l_s = self.spline_data_function(w, speed)
-        g = _Constraints()
-        wmat = ca.DM(self.dyn.W)
         scale_j = (r.weight * r.leg_length) ** 2  # (M g L)^2, makes J O(1e-2)
-        evaluated, integrals = {}, {}
-        for phase, p, duration in (("double_support", p_ds, t_ds), ("single_support", p_ss, t_ss)):
-            info = self.lifted[phase]
-            dim, n = info["dim"], info["n"]
-            y = ca.reshape(z[info["slice"]], 3 * dim, n)
-            g.add("spline_lifting", y - self._lifted(phase, p), 0.0, 0.0)
-            out = self._tau_point_function(phase).map(n)(y, ca.repmat(duration, 1, n), ca.repmat(l_s, 1, n))
-            out = dict(zip(POINT_OUTPUTS, out))
-            evaluated[phase] = out
-            self._add_dense_joint_bounds(g, phase, p)
-            # Criterion (eqs. 58-59): Gauss-Legendre quadrature on each spline interval.
-            gauss = list(info["gauss"])
-            u = out["u"][:, gauss]
-            integrand = ca.sum1(u * ca.mtimes(wmat, u))
-            if phase == "double_support" and o.closure == "penalty":
-                integrand += o.closure_weight * ca.sum1(self.closure_residual(out["feet"][:, gauss], l_s) ** 2)
-            integrals[phase] = duration * ca.mtimes(integrand, ca.DM(info["weights"]))
-        j_ds, j_ss = integrals["double_support"], integrals["single_support"]
-        j = (1.0 - r.xi) * j_ds + r.xi * j_ss
-
-        ds, ss = evaluated["double_support"], evaluated["single_support"]
-        self._add_path_constraints(g, ds, ss, l_s)
-        self._add_switch_constraints(g, ds, ss)
-        g.add("step_length", l_s, o.min_step_length, o.max_step_length)
-
-        g_expr, self.lbg, self.ubg, self.g_family = g.stack()
+        # Every constraint and the criterion are linear in the instants' outputs O
+        # (``instant`` functions: point-function outputs, the cost density and the
+        # obstacle margins), given z; derivatives.py uses that to assemble exact
+        # derivatives from per-instant blocks.
+        self.instant = {phase: self._instant_function(phase) for phase in PHASES}
+        outputs = {phase: ca.SX.sym("O_" + phase, self.instant[phase].size1_out(0), self.lifted[phase]["n"])
+                   for phase in PHASES}
+        j, j_ds, j_ss, g_expr = self._assemble(z, speed, outputs)
+        self.assemble = ca.Function("assemble", [z, speed, *outputs.values()], [j / scale_j, g_expr],
+                                    ["z", "speed", *("O_" + ph for ph in PHASES)], ["f", "g"])
+        args = self.instant_arguments(z, speed)
+        evaluated = [self.instant[ph].map(self.lifted[ph]["n"])(args[ph]) for ph in PHASES]
+        j, j_ds, j_ss, g_expr = (ca.Function("parts", [z, speed, *outputs.values()], [j, j_ds, j_ss, g_expr])
+                                 (z, speed, *evaluated))
         self.nlp = {"x": z, "p": speed, "f": j / scale_j, "g": g_expr}
         self.cost_scale = scale_j
         self.criteria = ca.Function("criteria", [z, speed], [j, j_ds, j_ss], ["z", "speed"], ["J", "J_ds", "J_ss"])
@@ -231,33 +232,100 @@ class GaitNLP:
         self.lbz, self.ubz = self._variable_bounds()
         self.lift_function = self._build_lift_function()
 
+    def instant_arguments(self, z, speed) -> dict:
+        """Per phase, the instants' arguments a = (Y column, T, l_s), one column each; linear in z."""
+        p_ds, p_ss, t_ds, t_ss, l_s = self.spline_data_function(z[: self.n_w], speed)
+        args = {}
+        for phase, duration in (("double_support", t_ds), ("single_support", t_ss)):
+            info = self.lifted[phase]
+            n = info["n"]
+            y = ca.reshape(z[info["slice"]], 3 * info["dim"], n)
+            args[phase] = ca.vertcat(y, ca.repmat(duration, 1, n), ca.repmat(l_s, 1, n))
+        return args
+
+    def _instant_function(self, phase: str):
+        """O = instant(a): a phase's point-function outputs at a = (y, T, l_s), stacked.
+
+        y = (q, dq/dtau, d2q/dtau2) of the splined coordinates. Besides POINT_OUTPUTS the
+        rows hold the cost density T (u^T W u (+ the closure penalty, eq. 17)), whose
+        Gauss sum is the phase's criterion (eq. 59), and in single support the swing
+        heel's and toe's heights above the virtual obstacle (eq. 35).
+        """
+        r, o = self.robot, self.options
+        f = getattr(self.phases, phase)
+        dim = f.size1_in(0)
+        a = ca.SX.sym("a", 3 * dim + 2)
+        duration, l_s = a[3 * dim], a[3 * dim + 1]
+        y = a[: 3 * dim]
+        out = dict(zip(POINT_OUTPUTS, f(y[:dim], y[dim:2 * dim] / duration, y[2 * dim:] / duration**2, l_s)))
+        u = out["u"]
+        integrand = ca.dot(u, ca.mtimes(ca.DM(self.dyn.W), u))
+        if phase == "double_support" and o.closure == "penalty":
+            integrand += o.closure_weight * ca.sumsqr(self.closure_residual(out["feet"], l_s))
+        out["cost"] = duration * integrand
+        if phase == "single_support":
+            feet, l_f = out["feet"], r.foot_geometry.sole_length
+            # swing heel A9 (lands at the end), swing toe B9 (leaves at the start)
+            out["obstacle"] = ca.vertcat(*[feet[y_row] - obstacle_height(feet[x_row], l_s, l_f, r.obstacle_height)
+                                           for x_row, y_row in ((4, 5), (6, 7))]) / OBSTACLE_SCALE
+        names = list(out)
+        self.output_rows[phase] = _row_slices(names, [out[k].numel() for k in names])
+        return ca.Function("instant_" + phase, [a], [ca.vertcat(*out.values())], ["a"], ["O"])
+
+    def _assemble(self, z, speed, outputs):
+        """J, J_DS, J_SS and g from z and the instants' outputs O (linear in O)."""
+        r = self.robot
+        o = self.options
+        w = z[: self.n_w]
+        p_ds, p_ss, t_ds, t_ss, l_s = self.spline_data_function(w, speed)
+        g = _Constraints()
+        evaluated, integrals = {}, {}
+        for phase, p in (("double_support", p_ds), ("single_support", p_ss)):
+            info = self.lifted[phase]
+            dim, n = info["dim"], info["n"]
+            c = self._control_points(z, phase)
+            g.add("spline_lifting", ca.mtimes(ca.DM(info["control_map"]), c) - p, 0.0, 0.0)
+            y = ca.reshape(z[info["slice"]], 3 * dim, n)
+            g.add("spline_lifting", y - self._lifted(phase, c), 0.0, 0.0)
+            out = {k: outputs[phase][rows, :] for k, rows in self.output_rows[phase].items()}
+            evaluated[phase] = out
+            self._add_dense_joint_bounds(g, phase, c)
+            # Criterion (eqs. 58-59): Gauss-Legendre quadrature on each spline interval.
+            integrals[phase] = ca.mtimes(out["cost"][:, list(info["gauss"])], ca.DM(info["weights"]))
+        j_ds, j_ss = integrals["double_support"], integrals["single_support"]
+        j = (1.0 - r.xi) * j_ds + r.xi * j_ss
+        ds, ss = evaluated["double_support"], evaluated["single_support"]
+        self._add_path_constraints(g, ds, ss)
+        self._add_switch_constraints(g, ds, ss)
+        g.add("step_length", l_s, o.min_step_length, o.max_step_length)
+        g_expr, self.lbg, self.ubg, self.g_family = g.stack()
+        return j, j_ds, j_ss, g_expr
+
     def closure_residual(self, feet, l_s):
         """(phi_F, phi_R) of eq. (10) from the feet points: front heel, rear toe."""
         l_f = self.robot.foot_geometry.sole_length
         return ca.vertcat(feet[0:2, :], feet[6, :] - (l_f - l_s), feet[7, :])
 
-    def _tau_point_function(self, phase: str):
-        """A phase's point function of (q, dq/dtau, d2q/dtau2) stacked, T and l_s."""
-        f = getattr(self.phases, phase)
-        dim = f.size1_in(0)
-        y = ca.SX.sym("y", 3 * dim)
-        duration, l_s = ca.SX.sym("T"), ca.SX.sym("l_s")
-        out = f(y[:dim], y[dim:2 * dim] / duration, y[2 * dim:] / duration**2, l_s)
-        return ca.Function(phase + "_tau", [y, duration, l_s], list(out))
+    def _control_points(self, z, phase: str):
+        """C of a phase from z: one row per control point, one column per coordinate."""
+        info = self.lifted[phase]
+        return ca.reshape(z[info["control"]], info["control_map"].shape[0], info["dim"])
 
-    def _lifted(self, phase: str, p):
+    def _lifted(self, phase: str, c):
         """Y of a phase: (q, dq/dtau, d2q/dtau2) at each instant, one column per instant."""
         info = self.lifted[phase]
         n = info["n"]
-        values = ca.mtimes(ca.DM(info["basis"]), p)  # rows: q(tau), q'(tau), q''(tau)
+        values = ca.mtimes(ca.DM(info["basis"]), c)  # rows: q(tau), q'(tau), q''(tau)
         return ca.vertcat(*[values[k * n:(k + 1) * n, :].T for k in range(3)])
 
     def _build_lift_function(self):
         w, speed = ca.SX.sym("w", self.n_w), ca.SX.sym("speed")
         p_ds, p_ss, *_ = self.spline_data_function(w, speed)
-        z = ca.vertcat(w, ca.vec(self._lifted("double_support", p_ds)),
-                       ca.vec(self._lifted("single_support", p_ss)))
-        return ca.Function("lift", [w, speed], [z], ["w", "speed"], ["z"])
+        parts = [w]
+        for phase, p in (("double_support", p_ds), ("single_support", p_ss)):
+            c = ca.mtimes(ca.DM(np.linalg.inv(self.lifted[phase]["control_map"])), p)
+            parts += [ca.vec(c), ca.vec(self._lifted(phase, c))]
+        return ca.Function("lift", [w, speed], [ca.vertcat(*parts)], ["w", "speed"], ["z"])
 
     def lift(self, w, speed: float) -> np.ndarray:
         """The full unknown z from the core unknowns w (spline values at the instants)."""
@@ -282,7 +350,7 @@ class GaitNLP:
             "lbw": self.lbz[: self.n_w], "ubw": self.ubz[: self.n_w],
         }
 
-    def _add_path_constraints(self, g, ds, ss, l_s):
+    def _add_path_constraints(self, g, ds, ss):
         r = self.robot
         lim = r.limits
         f = r.friction
@@ -313,16 +381,11 @@ class GaitNLP:
         g.add("unilaterality", ca.vertcat(heel[1:-1], toe[1:-1]), 0.0, inf)
         normal = heel + toe
         g.add("friction", ca.vertcat(f * normal - tangential, f * normal + tangential), 0.0, inf)
-        l_f = r.foot_geometry.sole_length
-        feet = ss["feet"]
-        for x_row, y_row, cols in ((4, 5, slice(0, -1)), (6, 7, slice(1, None))):
-            # swing heel A9 (lands at the end), swing toe B9 (leaves at the start)
-            x, y = feet[x_row, cols], feet[y_row, cols]
-            margin = y - obstacle_height(x, l_s, l_f, r.obstacle_height)
-            g.add("obstacle", margin / 0.05, 0.0, inf)
+        margin = ss["obstacle"]
+        g.add("obstacle", ca.horzcat(margin[0, :-1], margin[1, 1:]), 0.0, inf)
 
-    def _add_dense_joint_bounds(self, g, phase: str, p):
-        """Joint bounds (eq. 34) of the splined legs on a dense grid, linear in P.
+    def _add_dense_joint_bounds(self, g, phase: str, c):
+        """Joint bounds (eq. 34) of the splined legs on a dense grid, linear in C.
 
         Relative angles of splined coordinates are linear in the spline data, so they
         are checked on DENSE_JOINT_CHECKS instants per interval at almost no cost; the
@@ -333,7 +396,7 @@ class GaitNLP:
         spline = self.spline_ds if phase == "double_support" else self.spline_ss
         coords = self.ds_coords if phase == "double_support" else SS_COORDS
         tau = np.linspace(0.0, 1.0, (spline.n_knots - 1) * DENSE_JOINT_CHECKS + 1)
-        q = ca.mtimes(ca.DM(spline.basis(tau)), p)  # (n_tau, len(coords))
+        q = ca.mtimes(ca.DM(spline.local_basis(tau)), c)  # (n_tau, len(coords))
         column = {c: q[:, k] for k, c in enumerate(coords)}
         foot1 = column.get(5, 0.0)  # the stance foot is flat in single support
         legs = [(3, 4, foot1)]

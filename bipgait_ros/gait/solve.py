@@ -15,6 +15,7 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
+from bipgait_ros.gait.derivatives import StructuredDerivatives
 from bipgait_ros.gait.guess import GuessShape, initial_guess
 from bipgait_ros.gait.nlp import GaitNLP, GaitOptions
 from bipgait_ros.model.robot import RobotParams
@@ -126,11 +127,13 @@ class _IterationCallback(ca.Callback):
 class GaitSolver:
     """IPOPT on a :class:`GaitNLP`; build once, solve many speeds."""
 
-    def __init__(self, robot: RobotParams, options: GaitOptions = GaitOptions(), nlp: GaitNLP | None = None):
+    def __init__(self, robot: RobotParams, options: GaitOptions = GaitOptions(), nlp: GaitNLP | None = None,
+                 compile_dir=None):
         started = time.perf_counter()
         self.robot = robot
         self.options = options
         self.nlp = nlp or GaitNLP(robot, options)
+        self.derivatives = StructuredDerivatives(self.nlp, compile_dir)
         self._callback = _IterationCallback(self.nlp)
         ipopt = {
             "print_level": 0,
@@ -139,21 +142,19 @@ class GaitSolver:
             "mu_strategy": "adaptive",
             "sb": "yes",
         }
-        common = {"print_time": False, "iteration_callback": self._callback}
+        # Both solvers share the derivatives assembled from per-instant blocks
+        # (derivatives.py). Warm starts begin at the earlier optimum's primal-dual point
+        # with a small barrier parameter, so that IPOPT does not push them back into
+        # the interior.
+        common = {"print_time": False, "iteration_callback": self._callback, **self.derivatives.nlpsol_options()}
         self._solver = ca.nlpsol("gait", "ipopt", self.nlp.nlp, {"ipopt": ipopt, **common})
-        # Warm starts reuse the derivative functions (generating the Lagrangian's
-        # Hessian is most of the setup) and start IPOPT from the earlier optimum's
-        # primal-dual point with a small barrier parameter, so that it is not pushed
-        # back into the interior.
-        derivatives = {k: self._solver.get_function("nlp_" + k) for k in ("grad_f", "jac_g", "hess_l")}
         warm_ipopt = dict(ipopt, max_iter=min(options.max_iter, WARM_MAX_ITER),
                           mu_strategy="monotone", mu_init=WARM_MU_INIT, warm_start_init_point="yes",
                           warm_start_bound_push=1e-9, warm_start_slack_bound_push=1e-9,
                           warm_start_mult_bound_push=1e-9)
         self._warm_solver = ca.nlpsol(
             "gait_warm", "ipopt", self.nlp.nlp,
-            {"ipopt": warm_ipopt, **common, "grad_f": derivatives["grad_f"], "jac_g": derivatives["jac_g"],
-             "hess_lag": derivatives["hess_l"]},
+            {"ipopt": warm_ipopt, **common},
         )
         self.setup_time_s = time.perf_counter() - started
         self._lock = threading.Lock()

@@ -10,10 +10,22 @@ so with p = (y_0 .. y_{n-1}, s_0, s_1) (knot values, then dq/dtau at both ends):
 The basis rows b are computed once, numerically, from the tridiagonal moment equations
 (the paper's ref. 20); the optimiser then only multiplies constant matrices. Physical
 derivatives follow from the chain rule: dq/dt = q' / T, d2q/dt2 = q'' / T^2.
+
+The same splines have a local basis: uniform cubic B-splines, n + 2 control points c
+with p = K c (:meth:`ClampedSpline.control_map`). A value at tau depends on four
+control points only, where b(tau) . p depends on every knot; the NLP lifts c so that
+its KKT matrix stays banded.
 """
 from __future__ import annotations
 
 import numpy as np
+
+
+_BSPLINE_SEGMENT = np.array([[-1.0, 3.0, -3.0, 1.0],
+                             [3.0, -6.0, 3.0, 0.0],
+                             [-3.0, 0.0, 3.0, 0.0],
+                             [1.0, 4.0, 1.0, 0.0]]) / 6.0
+"""Uniform cubic B-spline segment: [u^3 u^2 u 1] @ this @ (c_k .. c_k+3)."""
 
 
 class ClampedSpline:
@@ -49,15 +61,24 @@ class ClampedSpline:
             rhs[k, k - 1 : k + 2] = np.array([6.0, -12.0, 6.0]) / h**2
         return np.linalg.solve(lhs, rhs)
 
-    def basis(self, tau, derivative: int = 0) -> np.ndarray:
-        """Rows b^(derivative)(tau) for each tau: shape (len(tau), n_knots + 2)."""
+    @staticmethod
+    def _checked(tau) -> np.ndarray:
         tau = np.atleast_1d(np.asarray(tau, dtype=float))
         if np.any(tau < -1e-12) or np.any(tau > 1.0 + 1e-12):
             raise ValueError("tau must lie in [0, 1]")
+        return tau
+
+    def _interval(self, tau):
+        """Interval index k of each tau and the local coordinate u in [0, 1] on it."""
+        k = np.clip(np.floor(tau / self.h).astype(int), 0, self.n_knots - 2)
+        return k, (tau - self.knots[k]) / self.h
+
+    def basis(self, tau, derivative: int = 0) -> np.ndarray:
+        """Rows b^(derivative)(tau) for each tau: shape (len(tau), n_knots + 2)."""
+        tau = self._checked(tau)
         n, h = self.n_knots, self.h
-        k = np.clip(np.floor(tau / h).astype(int), 0, n - 2)
-        a = (self.knots[k + 1] - tau) / h  # weight of the left knot
-        b = 1.0 - a
+        k, b = self._interval(tau)
+        a = 1.0 - b  # weight of the left knot
         rows = np.zeros((len(tau), n + 2))
         ml = self._moments[k]
         mr = self._moments[k + 1]
@@ -75,6 +96,29 @@ class ClampedSpline:
         else:
             raise ValueError("derivative must be 0, 1 or 2")
         return rows
+
+    def local_basis(self, tau, derivative: int = 0) -> np.ndarray:
+        """Uniform cubic B-spline rows N^(derivative)(tau): shape (len(tau), n_knots + 2).
+
+        Four non-zeros per row (control points k .. k+3 on interval k), exact zeros
+        elsewhere; derivatives are with respect to tau.
+        """
+        tau = self._checked(tau)
+        k, u = self._interval(tau)
+        powers = [np.stack([u**3, u**2, u, np.ones_like(u)], axis=1),
+                  np.stack([3 * u**2, 2 * u, np.ones_like(u), np.zeros_like(u)], axis=1) / self.h,
+                  np.stack([6 * u, 2 * np.ones_like(u), np.zeros_like(u), np.zeros_like(u)], axis=1) / self.h**2]
+        if derivative not in (0, 1, 2):
+            raise ValueError("derivative must be 0, 1 or 2")
+        local = powers[derivative] @ _BSPLINE_SEGMENT  # (len(tau), 4)
+        rows = np.zeros((len(tau), self.n_knots + 2))
+        for j in range(4):
+            rows[np.arange(len(tau)), k + j] = local[:, j]
+        return rows
+
+    def control_map(self) -> np.ndarray:
+        """K with spline data p = K c from the B-spline control points c (square, invertible)."""
+        return np.vstack([self.local_basis(self.knots), self.local_basis([0.0, 1.0], 1)])
 
     def fit_params(self, values_at_knots, slope0, slope1) -> np.ndarray:
         """p = (knot values (n, d), dq/dtau at tau = 0, at tau = 1) stacked, shape (n + 2, d)."""

@@ -1,0 +1,157 @@
+"""Exact derivatives of the step NLP assembled from per-instant blocks (issue 6's speed).
+
+The constraints g and the criterion f of :class:`~bipgait_ros.gait.nlp.GaitNLP` are
+linear in the instants' outputs O_i = instant(a_i) for a given z
+(``GaitNLP.assemble``), and each instant's argument a_i = (its spline values, T, l_s)
+is linear in z: vec(a) = S(V) z. With E = dg/dO and e = df/dO (constant matrices),
+J_i = d instant / da at a_i and mu = E^T lam_g + lam_f e^T the instants' multipliers:
+
+    grad f  = df/dz + S^T blkdiag(J_i)^T e^T
+    jac g   = dg/dz + E blkdiag(J_i) S
+    hess L  = S^T blkdiag(hess_a(mu_i . instant)(a_i)) S + hess_z(lam_f f + lam_g . g)|O
+
+(the last term holds the curvature of the transition postures, eqs. 36-50, in x_B).
+These are the same exact derivatives CasADi would generate for the whole SX graph,
+but the per-instant Jacobian and Hessian (17 or 20 arguments) are small functions,
+compiled to C once with the system's C compiler and kept in a cache named after the
+hash of the generated source; without a compiler they run in CasADi's virtual machine.
+Compiled, a Lagrangian Hessian costs a few milliseconds instead of ~40 ms, and the set-up
+skips generating the NLP-wide SX Hessian.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+
+from bipgait_ros.gait.nlp import PHASES, GaitNLP
+
+COMPILE_FLAGS = ("-O1", "-shared", "-fPIC")
+"""-O1: compiling the double-support Hessian block takes ~15 s; -O2 gains little on
+straight-line code and doubles that."""
+
+
+def default_compile_dir() -> Path:
+    """$BIPGAIT_COMPILE_DIR, else $XDG_CACHE_HOME/bipgait_ros/compiled (~/.cache/...)."""
+    explicit = os.environ.get("BIPGAIT_COMPILE_DIR")
+    if explicit:
+        return Path(explicit)
+    cache = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(cache) / "bipgait_ros" / "compiled"
+
+
+def compile_functions(functions: list[ca.Function], directory: Path | None = None):
+    """The functions compiled to C and loaded back, or None if no compiler worked.
+
+    The shared object is named after the SHA-256 of the generated source, so a changed
+    model, option or CasADi version compiles anew; it is written under a temporary name
+    and renamed, so concurrent processes never load a half-written file.
+    """
+    compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
+    if compiler is None:
+        return None
+    generator = ca.CodeGenerator("bipgait_blocks.c")
+    for f in functions:
+        generator.add(f)
+    source = generator.dump()
+    digest = hashlib.sha256((source + " ".join(COMPILE_FLAGS)).encode()).hexdigest()[:20]
+    directory = Path(directory or default_compile_dir())
+    library = directory / f"blocks_{digest}.so"
+    if not library.exists():
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=directory) as tmp:
+                c_file = Path(tmp) / "blocks.c"
+                c_file.write_text(source)
+                built = Path(tmp) / "blocks.so"
+                subprocess.run([compiler, *COMPILE_FLAGS, str(c_file), "-o", str(built), "-lm"],
+                               check=True, capture_output=True, timeout=600)
+                os.replace(built, library)
+        except (OSError, subprocess.SubprocessError):
+            return None
+    return [ca.external(f.name(), str(library)) for f in functions]
+
+
+class StructuredDerivatives:
+    """grad_f, jac_g and hess_lag of a GaitNLP in the signatures ``nlpsol`` takes."""
+
+    def __init__(self, nlp: GaitNLP, compile_dir: Path | None = None, compile: bool = True):
+        self.nlp = nlp
+        z, speed = ca.SX.sym("z", nlp.n_z), ca.SX.sym("speed")
+        outputs = [ca.SX.sym("O", nlp.instant[ph].size1_out(0), nlp.lifted[ph]["n"]) for ph in PHASES]
+        o_all = ca.vertcat(*[ca.vec(o) for o in outputs])
+        f, g = nlp.assemble(z, speed, *outputs)
+        coefficients = ca.vertcat(ca.jacobian(f, o_all), ca.jacobian(g, o_all))
+        if ca.depends_on(coefficients, ca.vertcat(z, speed, o_all)):
+            raise ValueError("the NLP's f and g must be linear in the instants' outputs")
+        coefficients = ca.sparsify(ca.evalf(coefficients))
+        e, big_e = coefficients[0, :], coefficients[1:, :]
+
+        args = nlp.instant_arguments(z, speed)
+        selection = ca.jacobian(ca.vertcat(*[ca.vec(args[ph]) for ph in PHASES]), z)
+        if ca.depends_on(selection, z):
+            raise ValueError("the instants' arguments must be linear in z")
+        s0 = ca.sparsify(ca.evalf(ca.substitute(selection, speed, 0.0)))
+        s1 = ca.sparsify(ca.evalf(ca.substitute(selection, speed, 1.0))) - s0
+
+        # The part not through the instants' outputs (lifting, dense joint bounds, eq. 52).
+        lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
+        zeros = [ca.DM.zeros(o.shape) for o in outputs]
+        f0, g0 = nlp.assemble(z, speed, *zeros)
+        rest = ca.Function("rest", [z, speed], [f0, ca.gradient(f0, z), g0, ca.jacobian(g0, z)])
+        rest_hessian = ca.Function("rest_hessian", [z, speed, lam_f, lam_g],
+                                   [ca.hessian(lam_f * f0 + ca.dot(lam_g, g0), z)[0]])
+
+        blocks = []
+        for ph in PHASES:
+            instant = nlp.instant[ph]
+            a = ca.SX.sym("a", instant.size1_in(0))
+            o = instant(a)
+            mu = ca.SX.sym("mu", o.numel())
+            blocks += [ca.Function("jac_" + ph, [a], [o, ca.jacobian(o, a)]),
+                       ca.Function("hes_" + ph, [a, mu], [ca.hessian(ca.dot(mu, o), a)[0]])]
+        built = compile_functions(blocks, compile_dir) if compile else None
+        self.compiled = built is not None
+        blocks = dict(zip([b.name() for b in blocks], built or blocks))
+
+        x, p = ca.MX.sym("x", nlp.n_z), ca.MX.sym("p")
+        mf, mg = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
+        f0, gf0, g0, jg0 = rest(x, p)
+        s = ca.MX(s0) + p * ca.MX(s1)
+        row = 0
+        phase_parts = []
+        for ph in PHASES:
+            n, n_a = nlp.lifted[ph]["n"], nlp.instant[ph].size1_in(0)
+            s_ph = s[row:row + n * n_a, :]
+            row += n * n_a
+            a_ph = ca.reshape(ca.mtimes(s_ph, x), n_a, n)
+            out, jac = blocks["jac_" + ph].map(n)(a_ph)
+            phase_parts.append((ph, n, n_a, s_ph, a_ph, out,
+                                ca.mtimes(ca.diagcat(*ca.horzsplit(jac, n_a)), s_ph)))
+        o_val = ca.vertcat(*[ca.vec(part[5]) for part in phase_parts])
+        d = ca.vertcat(*[part[6] for part in phase_parts])
+        f_val = f0 + ca.mtimes(ca.MX(e), o_val)
+        g_val = g0 + ca.mtimes(ca.MX(big_e), o_val)
+        self.grad_f = ca.Function("nlp_grad_f", [x, p], [f_val, gf0 + ca.mtimes(d.T, ca.MX(e.T))],
+                                  ["x", "p"], ["f", "grad_f_x"])
+        self.jac_g = ca.Function("nlp_jac_g", [x, p], [g_val, jg0 + ca.mtimes(ca.MX(big_e), d)],
+                                 ["x", "p"], ["g", "jac_g_x"])
+        mu = ca.mtimes(ca.MX(big_e.T), mg) + mf * ca.MX(e.T)
+        hess, start = rest_hessian(x, p, mf, mg), 0
+        for ph, n, n_a, s_ph, a_ph, _, _ in phase_parts:
+            n_out = nlp.instant[ph].size1_out(0)
+            mu_ph = ca.reshape(mu[start:start + n_out * n], n_out, n)
+            start += n_out * n
+            h_blocks = blocks["hes_" + ph].map(n)(a_ph, mu_ph)
+            hess = hess + ca.mtimes(s_ph.T, ca.mtimes(ca.diagcat(*ca.horzsplit(h_blocks, n_a)), s_ph))
+        self.hess_lag = ca.Function("nlp_hess_l", [x, p, mf, mg], [ca.triu(hess)],
+                                    ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+
+    def nlpsol_options(self) -> dict:
+        """The derivative options of ``ca.nlpsol`` that make IPOPT use these functions."""
+        return {"grad_f": self.grad_f, "jac_g": self.jac_g, "hess_lag": self.hess_lag}
