@@ -20,6 +20,7 @@ skips generating the NLP-wide SX Hessian.
 """
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import os
 import shutil
@@ -62,18 +63,21 @@ def compile_functions(functions: list[ca.Function], directory: Path | None = Non
     digest = hashlib.sha256((source + " ".join(COMPILE_FLAGS)).encode()).hexdigest()[:20]
     directory = Path(directory or default_compile_dir())
     library = directory / f"blocks_{digest}.so"
-    if not library.exists():
-        try:
-            directory.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=directory) as tmp:
-                c_file = Path(tmp) / "blocks.c"
-                c_file.write_text(source)
-                built = Path(tmp) / "blocks.so"
-                subprocess.run([compiler, *COMPILE_FLAGS, str(c_file), "-o", str(built), "-lm"],
-                               check=True, capture_output=True, timeout=600)
-                os.replace(built, library)
-        except (OSError, subprocess.SubprocessError):
-            return None
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        # one compiler run per library, however many processes start at once
+        with open(directory / f"blocks_{digest}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if not library.exists():
+                with tempfile.TemporaryDirectory(dir=directory) as tmp:
+                    c_file = Path(tmp) / "blocks.c"
+                    c_file.write_text(source)
+                    built = Path(tmp) / "blocks.so"
+                    subprocess.run([compiler, *COMPILE_FLAGS, str(c_file), "-o", str(built), "-lm"],
+                                   check=True, capture_output=True, timeout=600)
+                    os.replace(built, library)
+    except (OSError, subprocess.SubprocessError):
+        return None
     return [ca.external(f.name(), str(library)) for f in functions]
 
 

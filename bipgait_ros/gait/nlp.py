@@ -31,6 +31,9 @@ from bipgait_ros.model.robot import RobotParams
 DENSE_JOINT_CHECKS = 16
 """Instants per spline interval at which the splined legs' joint bounds are imposed."""
 
+FORMULATION = 2
+"""Version of the unknowns' layout z; stored solutions of another version do not fit."""
+
 PHASES = ("double_support", "single_support")
 
 OBSTACLE_SCALE = 0.05
@@ -181,12 +184,11 @@ class GaitNLP:
     def _build(self):
         r, o = self.robot, self.options
         # The point functions are SX, expanded into one SX graph over the instants of
-        # each phase. Two layers of intermediate unknowns keep the constraint Jacobian
-        # and the Lagrangian Hessian sparse and the KKT matrix banded (issue 6): the
-        # B-spline control points C of each phase (spline data P(w) = K C) and the
-        # spline values Y = N(tau) C at the instants, where N has four non-zeros per
-        # row. So z = (w, C_DS, Y_DS, C_SS, Y_SS); each instant's torques depend on its
-        # own Y, on T and l_s, and Y on four control points.
+        # each phase. The B-spline control points C of each phase are lifted into the
+        # unknowns (spline data P(w) = K C as equality constraints), z = (w, C_DS, C_SS):
+        # an instant's spline values Y = N(tau) C depend on four control points, so the
+        # constraint Jacobian and the Lagrangian Hessian are sparse and the KKT matrix
+        # banded (issue 6), with only the transition parameters coupling everything.
         w_sx, speed_sx = ca.SX.sym("w", self.n_w), ca.SX.sym("speed")
         self.spline_data_function = ca.Function(
             "spline_data", [w_sx, speed_sx], list(self.spline_data(w_sx, speed_sx)),
@@ -199,13 +201,11 @@ class GaitNLP:
                 ("single_support", self.spline_ss, len(SS_COORDS), o.checks_per_interval_ss)):
             tau, gauss, weights = self._instants(spline.n_knots, checks)
             basis = np.vstack([spline.local_basis(tau, d) for d in (0, 1, 2)])  # (3N, n+2)
-            n, n_c = len(tau), spline.n_params * dim
-            control = slice(offset, offset + n_c)
-            offset += n_c
-            self.lifted[phase] = dict(control=control, slice=slice(offset, offset + 3 * dim * n), dim=dim, n=n,
+            n_c = spline.n_params * dim
+            self.lifted[phase] = dict(control=slice(offset, offset + n_c), dim=dim, n=len(tau),
                                       gauss=gauss, weights=weights, basis=basis,
                                       control_map=spline.control_map())
-            offset += 3 * dim * n
+            offset += n_c
         self.n_z = offset
 
         z = ca.SX.sym("z", self.n_z)
@@ -237,9 +237,8 @@ class GaitNLP:
         p_ds, p_ss, t_ds, t_ss, l_s = self.spline_data_function(z[: self.n_w], speed)
         args = {}
         for phase, duration in (("double_support", t_ds), ("single_support", t_ss)):
-            info = self.lifted[phase]
-            n = info["n"]
-            y = ca.reshape(z[info["slice"]], 3 * info["dim"], n)
+            n = self.lifted[phase]["n"]
+            y = self._lifted(phase, self._control_points(z, phase))
             args[phase] = ca.vertcat(y, ca.repmat(duration, 1, n), ca.repmat(l_s, 1, n))
         return args
 
@@ -282,11 +281,8 @@ class GaitNLP:
         evaluated, integrals = {}, {}
         for phase, p in (("double_support", p_ds), ("single_support", p_ss)):
             info = self.lifted[phase]
-            dim, n = info["dim"], info["n"]
             c = self._control_points(z, phase)
             g.add("spline_lifting", ca.mtimes(ca.DM(info["control_map"]), c) - p, 0.0, 0.0)
-            y = ca.reshape(z[info["slice"]], 3 * dim, n)
-            g.add("spline_lifting", y - self._lifted(phase, c), 0.0, 0.0)
             out = {k: outputs[phase][rows, :] for k, rows in self.output_rows[phase].items()}
             evaluated[phase] = out
             self._add_dense_joint_bounds(g, phase, c)
@@ -323,8 +319,7 @@ class GaitNLP:
         p_ds, p_ss, *_ = self.spline_data_function(w, speed)
         parts = [w]
         for phase, p in (("double_support", p_ds), ("single_support", p_ss)):
-            c = ca.mtimes(ca.DM(np.linalg.inv(self.lifted[phase]["control_map"])), p)
-            parts += [ca.vec(c), ca.vec(self._lifted(phase, c))]
+            parts.append(ca.vec(ca.mtimes(ca.DM(np.linalg.inv(self.lifted[phase]["control_map"])), p)))
         return ca.Function("lift", [w, speed], [ca.vertcat(*parts)], ["w", "speed"], ["z"])
 
     def lift(self, w, speed: float) -> np.ndarray:

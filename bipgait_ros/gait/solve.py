@@ -25,9 +25,6 @@ IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 WARM_MAX_ITER = 400
 """A warm start converges in tens of iterations; past this it is abandoned for a cold one."""
 
-WARM_MU_INIT = 1e-6
-"""Initial barrier parameter of a warm start: near the earlier optimum's final mu."""
-
 
 @dataclass(frozen=True)
 class Progress:
@@ -143,13 +140,12 @@ class GaitSolver:
             "sb": "yes",
         }
         # Both solvers share the derivatives assembled from per-instant blocks
-        # (derivatives.py). Warm starts begin at the earlier optimum's primal-dual point
-        # with a small barrier parameter, so that IPOPT does not push them back into
-        # the interior.
+        # (derivatives.py). Warm starts begin at the earlier optimum's primal-dual point,
+        # barely pushed into the interior; the adaptive barrier update then takes 13-29
+        # iterations where a monotone one from mu = 1e-6 took 25-96 (docs/SOLVER.md).
         common = {"print_time": False, "iteration_callback": self._callback, **self.derivatives.nlpsol_options()}
         self._solver = ca.nlpsol("gait", "ipopt", self.nlp.nlp, {"ipopt": ipopt, **common})
-        warm_ipopt = dict(ipopt, max_iter=min(options.max_iter, WARM_MAX_ITER),
-                          mu_strategy="monotone", mu_init=WARM_MU_INIT, warm_start_init_point="yes",
+        warm_ipopt = dict(ipopt, max_iter=min(options.max_iter, WARM_MAX_ITER), warm_start_init_point="yes",
                           warm_start_bound_push=1e-9, warm_start_slack_bound_push=1e-9,
                           warm_start_mult_bound_push=1e-9)
         self._warm_solver = ca.nlpsol(

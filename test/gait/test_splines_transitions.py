@@ -130,3 +130,50 @@ def test_initial_guess_is_kinematically_consistent_and_obeys_the_speed_relation(
         geometry = np.isin(nlp.g_family, ["joint_bounds", "obstacle", "foot_ground", "step_length"])
         assert np.all(g[geometry] >= nlp.lbg[geometry] - 1e-9)
         assert np.all(g[geometry] <= nlp.ubg[geometry] + 1e-9)
+
+
+def test_bspline_basis_is_local_and_spans_the_same_splines():
+    """The lifted control points (nlp.py) describe exactly the clamped splines."""
+    tau = np.linspace(0.0, 1.0, 97)
+    for n in (3, 5, 9):
+        s = ClampedSpline(n)
+        k = s.control_map()
+        for d in (0, 1, 2):
+            local = s.local_basis(tau, d)
+            assert (np.count_nonzero(local, axis=1) <= 4).all()
+            assert np.allclose(s.basis(tau, d) @ k, local, atol=1e-12 * 10 ** d * (n - 1) ** d)
+        assert np.linalg.cond(k) < 100.0
+
+
+@pytest.fixture(scope="module")
+def derivative_point(nlp):
+    """A perturbed guess with random multipliers and CasADi's own AD of the whole SX
+    graph there: f, grad f, g, jac g, triu(hess L)."""
+    rng = np.random.default_rng(3)
+    speed = 0.9
+    z = nlp.lift(initial_guess(nlp, speed), speed) + 1e-3 * rng.standard_normal(nlp.n_z)
+    lam_f, lam_g = 0.7, rng.standard_normal(len(nlp.lbg))
+    x, p = nlp.nlp["x"], nlp.nlp["p"]
+    f, g = nlp.nlp["f"], nlp.nlp["g"]
+    sf, sg = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
+    reference = ca.Function("reference", [x, p, sf, sg], [
+        f, ca.gradient(f, x), g, ca.jacobian(g, x), ca.triu(ca.hessian(sf * f + ca.dot(sg, g), x)[0])])
+    values = [np.array(ca.densify(v)) for v in reference(z, speed, lam_f, lam_g)]
+    return (z, speed, lam_f, lam_g), values
+
+
+@pytest.mark.parametrize("compile_blocks", [True, False], ids=["compiled", "virtual-machine"])
+def test_structured_derivatives_equal_casadis_own(nlp, derivative_point, compile_blocks):
+    """derivatives.py's assembled gradient, Jacobian and Hessian equal CasADi's."""
+    from bipgait_ros.gait.derivatives import StructuredDerivatives
+
+    d = StructuredDerivatives(nlp, compile=compile_blocks)
+    assert d.compiled == compile_blocks  # gcc is on every machine of this project's kind
+    (z, speed, lam_f, lam_g), reference = derivative_point
+    f_val, grad = d.grad_f(z, speed)
+    g_val, jac = d.jac_g(z, speed)
+    hess = d.hess_lag(z, speed, lam_f, lam_g)
+    for ours, ref in zip((f_val, grad, g_val, jac, hess), reference):
+        ours = np.array(ca.densify(ours))
+        assert ours.shape == ref.shape
+        assert np.abs(ours - ref).max() <= 1e-10 * max(np.abs(ref).max(), 1.0)
