@@ -326,25 +326,6 @@ class GaitNLP:
         """The full unknown z from the core unknowns w (spline values at the instants)."""
         return np.array(self.lift_function(np.asarray(w, dtype=float).ravel(), speed)).ravel()
 
-    def reduced_problem(self):
-        """The same NLP in the core unknowns w alone, lifting eliminated (for SLSQP).
-
-        Returns CasADi functions f(w, speed) (scaled criterion) and g(w, speed) (every
-        constraint but the lifting), with their gradient/Jacobian, and g's bounds.
-        """
-        w, speed = ca.SX.sym("w", self.n_w), ca.SX.sym("speed")
-        z = self.lift_function(w, speed)
-        full = ca.Function("full", [self.nlp["x"], self.nlp["p"]], [self.nlp["f"], self.nlp["g"]])
-        f, g = full(z, speed)
-        keep = np.flatnonzero(self.g_family != "spline_lifting")
-        g = g[list(keep)]
-        return {
-            "f": ca.Function("f_w", [w, speed], [f, ca.gradient(f, w)]),
-            "g": ca.Function("g_w", [w, speed], [g, ca.jacobian(g, w)]),
-            "lbg": self.lbg[keep], "ubg": self.ubg[keep], "family": self.g_family[keep],
-            "lbw": self.lbz[: self.n_w], "ubw": self.ubz[: self.n_w],
-        }
-
     def _add_path_constraints(self, g, ds, ss):
         r = self.robot
         lim = r.limits

@@ -2,10 +2,10 @@
 same NLP as IPOPT, for comparison.
 
 SLSQP works with dense matrices, so it is given the NLP in the core unknowns w alone
-(:meth:`GaitNLP.reduced_problem`: the lifted spline values eliminated, the same cost
-and the same constraints), with exact gradients and Jacobians from CasADi. It offers
-the same ``solve`` interface as :class:`GaitSolver`, so the pipeline, verification and
-exports treat both alike.
+(:func:`reduced_problem`: the lifted control points eliminated, the same cost and the
+same constraints), with the same exact derivatives as IPOPT (``derivatives.py``) times
+the lifting's Jacobian. It offers the same ``solve`` interface as :class:`GaitSolver`,
+so the pipeline, verification and exports treat both alike.
 """
 from __future__ import annotations
 
@@ -14,17 +14,41 @@ import threading
 import time
 from typing import Callable
 
+import casadi as ca
 import numpy as np
 from scipy.optimize import minimize
 
+from bipgait_ros.gait.derivatives import StructuredDerivatives
 from bipgait_ros.gait.guess import GuessShape, initial_guess
 from bipgait_ros.gait.nlp import GaitNLP, GaitOptions
 from bipgait_ros.gait.solve import GaitSolution, Progress, SolveCancelled, SolverReport
 from bipgait_ros.model.robot import RobotParams
 
 
+def reduced_problem(nlp: GaitNLP, derivatives: StructuredDerivatives) -> dict:
+    """The NLP in the core unknowns w alone, lifting eliminated: z = lift(w).
+
+    Returns CasADi functions f(w, speed) -> (scaled criterion, gradient) and
+    g(w, speed) -> (every constraint but the lifting, Jacobian), with g's bounds.
+    """
+    w, speed = ca.MX.sym("w", nlp.n_w), ca.MX.sym("speed")
+    w_sx, speed_sx = ca.SX.sym("w", nlp.n_w), ca.SX.sym("speed")
+    z_sx = nlp.lift_function(w_sx, speed_sx)
+    lift = ca.Function("lift_jac", [w_sx, speed_sx], [z_sx, ca.jacobian(z_sx, w_sx)])
+    z, dz_dw = lift(w, speed)
+    f, grad = derivatives.grad_f(z, speed)
+    g, jac = derivatives.jac_g(z, speed)
+    keep = list(np.flatnonzero(nlp.g_family != "spline_lifting"))
+    return {
+        "f": ca.Function("f_w", [w, speed], [f, ca.mtimes(dz_dw.T, grad)]),
+        "g": ca.Function("g_w", [w, speed], [g[keep], ca.mtimes(jac[keep, :], dz_dw)]),
+        "lbg": nlp.lbg[keep], "ubg": nlp.ubg[keep], "family": nlp.g_family[keep],
+        "lbw": nlp.lbz[: nlp.n_w], "ubw": nlp.ubz[: nlp.n_w],
+    }
+
+
 class SlsqpSolver:
-    """scipy.optimize.minimize(method="SLSQP") on :meth:`GaitNLP.reduced_problem`."""
+    """scipy.optimize.minimize(method="SLSQP") on :func:`reduced_problem`."""
 
     name = "slsqp"
 
@@ -33,7 +57,7 @@ class SlsqpSolver:
         self.robot = robot
         self.options = options
         self.nlp = nlp or GaitNLP(robot, options)
-        self.problem = self.nlp.reduced_problem()
+        self.problem = reduced_problem(self.nlp, StructuredDerivatives(self.nlp))
         self.setup_time_s = time.perf_counter() - started
 
     def solve(self, speed: float, warm_start: GaitSolution | None = None, shape: GuessShape = GuessShape(),
