@@ -2,8 +2,9 @@
 
 Not a test. Every measurement runs in a fresh process (so no run benefits from another's
 caches); the driver reports the median over the repeats, model set-up separately.
-A warm run first solves (untimed) the speed 0.1 m/s away, then times the solve at the
-target speed started from it.
+A warm run first solves (untimed, with IPOPT for both solvers, so that both start from
+the same point) the speed 0.1 m/s away, then times the solve at the target speed started
+from it. A run that exceeds --timeout is recorded as not finished within it.
 
     .venv/bin/python benchmarks/bench_solver.py --repeats 5 --out benchmarks/results/solver.json
 """
@@ -36,7 +37,8 @@ def one_run(solver_name: str, speed: float, mode: str) -> dict:
     setup = time.perf_counter() - started
     warm = None
     if mode == "warm":
-        warm = solve_and_verify(solver, WARM_FROM[speed]).solution
+        source = solver if solver_name == "ipopt" else GaitSolver(robot, GaitOptions())
+        warm = solve_and_verify(source, WARM_FROM[speed]).solution
     try:
         result = solve_and_verify(solver, speed, warm_start=warm)
         rep, verified, j = result.solution.report, True, result.cycle.figures["J"]
@@ -54,6 +56,7 @@ def main() -> int:
     ap.add_argument("--solvers", default="ipopt,slsqp")
     ap.add_argument("--speeds", default="0.4,1.3")
     ap.add_argument("--modes", default="cold,warm")
+    ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per run (default 1800)")
     ap.add_argument("--out", help="write the results as JSON here")
     ap.add_argument("--one", nargs=3, metavar=("SOLVER", "SPEED", "MODE"), help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -67,8 +70,12 @@ def main() -> int:
             for mode in args.modes.split(","):
                 runs = []
                 for _ in range(args.repeats):
-                    proc = subprocess.run([sys.executable, __file__, "--one", solver_name, str(speed), mode],
-                                          capture_output=True, text=True, env=env)
+                    try:
+                        proc = subprocess.run([sys.executable, __file__, "--one", solver_name, str(speed), mode],
+                                              capture_output=True, text=True, env=env, timeout=args.timeout)
+                    except subprocess.TimeoutExpired:
+                        runs.append({"failure": f"not finished within {args.timeout:.0f} s"})
+                        continue
                     runs.append(json.loads(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0
                                 else {"failure": proc.stderr[-500:]})
                 ok = [r for r in runs if "solve_s" in r]

@@ -33,11 +33,14 @@ COLUMNS = ("step_length", "step_time", "ds_share", "J", "energy_per_step", "mean
            "energy_per_meter", "peak_normal_force_ratio")
 
 
-def run(out: Path, variant: str, speed: float) -> dict:
+def run(out: Path, variant: str, speed: float, timeout: float) -> dict:
     target = out / f"{variant}_v{speed}"
     cmd = [sys.executable, "-m", "bipgait_ros.cli", "solve", "--speed", str(speed), "--out", str(target),
            *VARIANTS[variant]]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return {"variant": variant, "speed": speed, "failure": [f"not finished within {timeout:.0f} s"]}
     gait_file = target / ("gait.json" if proc.returncode == 0 else "rejected_gait.json")
     if not gait_file.exists():
         return {"variant": variant, "speed": speed, "failure": proc.stderr.strip().splitlines()[-1:]}
@@ -65,12 +68,13 @@ def main() -> int:
     ap.add_argument("--out", required=True)
     ap.add_argument("--speeds", default="0.4,1.3")
     ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--timeout", type=float, default=3600.0, help="seconds per solve (default 3600)")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(v, float(s)) for s in args.speeds.split(",") for v in args.variants.split(",")]
     with ThreadPoolExecutor(max(1, min(2, os.cpu_count() or 1))) as pool:
-        rows = list(pool.map(lambda job: run(out, *job), jobs))
+        rows = list(pool.map(lambda job: run(out, *job, args.timeout), jobs))
     (out / "variants.json").write_text(json.dumps(rows, indent=2))
     print("| speed | source | step length (m) | step time (s) | DS % | J | energy/step (J) | mean power (W) "
           "| energy/m (J/m) | peak normal force (% weight) | closure drift (m) | iterations / solve s |")
