@@ -19,5 +19,5 @@ bipgait:
     knots_ds: 5             # spline knots, double-support phase
     knots_ss: 9             # spline knots, single-support phase
     max_iter: 3000          # IPOPT iteration limit (as `bipgait solve`)
-    solver_workers: 1       # solver processes; each builds its solver once (~15 s) and keeps it
+    solver_workers: 1       # solver processes; each builds its solver once (3-4 s) and keeps it
     # prewarm_speeds: [0.4, 0.8]   # m/s solved in the background at start-up (omit for none)
