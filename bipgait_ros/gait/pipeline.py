@@ -73,8 +73,8 @@ def _solve_once(solver, speed, warm_start, shape, on_progress, cancel) -> GaitRe
         reason = "infeasible" if report.status in INFEASIBLE_STATUSES else "solver_failure"
         raise GaitFailure(
             reason,
-            f"IPOPT did not find a feasible optimum at {speed} m/s: {report.status} after "
-            f"{report.iterations} iterations ({solution.initial_guess})",
+            f"{report.name.upper()} did not find a feasible optimum at {speed} m/s: {report.status} "
+            f"after {report.iterations} iterations, {report.solve_time_s:.1f} s ({solution.initial_guess})",
             solution,
         )
     cycle = sample_and_verify(solver.nlp, solution)

@@ -360,7 +360,7 @@ class GaitService:
         rep = result.solution.report
         how = f"warm-started from {fmt_speed(flight.warm_from)} m/s" if flight.warm_from is not None \
             else "cold start"
-        msg = (f"solved {fmt_speed(key.speed)} m/s ({how}): IPOPT {rep.status}, "
+        msg = (f"solved {fmt_speed(key.speed)} m/s ({how}): {rep.name.upper()} {rep.status}, "
                f"{rep.iterations} iterations, {rep.solve_time_s:.2f} s; verified on the 1 kHz grid")
         self._log(logging.INFO, f"{msg}; cache {entry.cache_path or '-'}; bag {entry.bag_path or '-'}")
         return self._answer(entry, settings, from_cache=False, message=msg, extra_notes=notes)
