@@ -21,7 +21,7 @@ from scipy.optimize import minimize
 from bipgait_ros.gait.derivatives import StructuredDerivatives
 from bipgait_ros.gait.guess import GuessShape, initial_guess
 from bipgait_ros.gait.nlp import GaitNLP, GaitOptions
-from bipgait_ros.gait.solve import GaitSolution, Progress, SolveCancelled, SolverReport
+from bipgait_ros.gait.solve import GaitSolution, Progress, SolveCancelled, SolverReport, rescaled_warm_start
 from bipgait_ros.model.robot import RobotParams
 
 
@@ -67,7 +67,8 @@ class SlsqpSolver:
             raise ValueError(f"speed must be a positive finite number, got {speed}")
         pr = self.problem
         if warm_start is not None:
-            w0, origin = warm_start.z[: self.nlp.n_w].copy(), f"warm start from {warm_start.speed:.3f} m/s"
+            w0 = rescaled_warm_start(self.nlp, warm_start, speed)  # the start IPOPT gets
+            origin = f"warm start from {warm_start.speed:.3f} m/s"
         else:
             w0, origin = initial_guess(self.nlp, speed, shape), f"cold guess {shape}"
         lbg, ubg = pr["lbg"], pr["ubg"]

@@ -65,6 +65,21 @@ class GaitSolution:
         return float(self.speed * (self.z[0] + self.z[1]))
 
 
+def rescaled_warm_start(nlp: GaitNLP, warm: GaitSolution, speed: float) -> np.ndarray:
+    """Core unknowns w of an earlier optimum moved to the new speed: same step length,
+    rescaled times.
+
+    Keeping l_s and the postures while scaling T_DS, T_SS by V_old / V_new keeps
+    eq. (52) and the transition geometry; hip rates scale with the speed.
+    """
+    w = warm.z[: nlp.n_w].copy()
+    ratio = warm.speed / speed
+    w[0:2] *= ratio
+    xb = nlp.slices["x_b"]
+    w[xb.start + 8: xb.stop] /= ratio
+    return np.clip(w, nlp.lbz[: nlp.n_w], nlp.ubz[: nlp.n_w])
+
+
 class SolveCancelled(RuntimeError):
     """The caller asked the running solve to stop."""
 
@@ -176,7 +191,8 @@ class GaitSolver:
         if warm_start is not None:
             if warm_start.options != self.options or len(warm_start.z) != self.nlp.n_z:
                 raise ValueError("the warm start was solved with other options (knots, split, ...)")
-            z0, origin = self._rescaled_warm_start(warm_start, speed), f"warm start from {warm_start.speed:.3f} m/s"
+            z0 = self.nlp.lift(rescaled_warm_start(self.nlp, warm_start, speed), speed)
+            origin = f"warm start from {warm_start.speed:.3f} m/s"
             if warm_start.lam_g is not None and warm_start.lam_x is not None:
                 solver = self._warm_solver
                 multipliers = {"lam_x0": warm_start.lam_x, "lam_g0": warm_start.lam_g}
@@ -198,16 +214,3 @@ class GaitSolver:
         )
         return GaitSolution(speed, np.array(sol["x"]).ravel(), report, self.options, origin,
                             lam_x=np.array(sol["lam_x"]).ravel(), lam_g=np.array(sol["lam_g"]).ravel())
-
-    def _rescaled_warm_start(self, warm: GaitSolution, speed: float) -> np.ndarray:
-        """An earlier optimum moved to the new speed: same step length, rescaled times.
-
-        Keeping l_s and the postures while scaling T_DS, T_SS by V_old / V_new keeps
-        eq. (52) and the transition geometry; hip rates scale with the speed.
-        """
-        w = warm.z[: self.nlp.n_w].copy()
-        ratio = warm.speed / speed
-        w[0:2] *= ratio
-        xb = self.nlp.slices["x_b"]
-        w[xb.start + 8: xb.stop] /= ratio
-        return self.nlp.lift(np.clip(w, self.nlp.lbz[: self.nlp.n_w], self.nlp.ubz[: self.nlp.n_w]), speed)
