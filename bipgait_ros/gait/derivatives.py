@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import fcntl
 import hashlib
+import logging
 import os
 import shutil
 import subprocess
@@ -121,6 +122,10 @@ class StructuredDerivatives:
                        ca.Function("hes_" + ph, [a, mu], [ca.hessian(ca.dot(mu, o), a)[0]])]
         built = compile_functions(blocks, compile_dir) if compile else None
         self.compiled = built is not None
+        if compile and not self.compiled:
+            logging.getLogger(__name__).warning(
+                "could not compile the derivative blocks (no C compiler, or %s not writable): "
+                "they run in CasADi's virtual machine, several times slower", compile_dir or default_compile_dir())
         blocks = dict(zip([b.name() for b in blocks], built or blocks))
 
         x, p = ca.MX.sym("x", nlp.n_z), ca.MX.sym("p")

@@ -162,13 +162,16 @@ def derivative_point(nlp):
     return (z, speed, lam_f, lam_g), values
 
 
-@pytest.mark.parametrize("compile_blocks", [True, False], ids=["compiled", "virtual-machine"])
-def test_structured_derivatives_equal_casadis_own(nlp, derivative_point, compile_blocks):
-    """derivatives.py's assembled gradient, Jacobian and Hessian equal CasADi's."""
+@pytest.mark.parametrize("compile_blocks, directory", [(True, None), (False, None), (True, "/proc/bipgait")],
+                         ids=["compiled", "virtual-machine", "unwritable-compile-dir"])
+def test_structured_derivatives_equal_casadis_own(nlp, derivative_point, compile_blocks, directory):
+    """derivatives.py's assembled gradient, Jacobian and Hessian equal CasADi's, compiled
+    or not; an unwritable compile directory falls back to CasADi's virtual machine."""
     from bipgait_ros.gait.derivatives import StructuredDerivatives
 
-    d = StructuredDerivatives(nlp, compile=compile_blocks)
-    assert d.compiled == compile_blocks  # gcc is on every machine of this project's kind
+    d = StructuredDerivatives(nlp, compile_dir=directory, compile=compile_blocks)
+    # gcc is on every machine of this project's kind; /proc takes no new directories
+    assert d.compiled == (compile_blocks and directory is None)
     (z, speed, lam_f, lam_g), reference = derivative_point
     f_val, grad = d.grad_f(z, speed)
     g_val, jac = d.jac_g(z, speed)
