@@ -65,6 +65,8 @@ def gait_summary(cycle: GaitCycle, solution: GaitSolution) -> dict:
     out["J_normalization"] = J_NORMALISATION
     out["max_violation"] = dict(cycle.verification["max_violation"])
     out["verified"] = bool(cycle.verification["passed"])
+    out["worst_violation"] = {"family": cycle.verification["worst_family"],
+                              "fraction_of_tolerance": cycle.verification["worst_fraction"]}
     out["solver"] = {
         "name": rep.name, "status": rep.status, "iterations": rep.iterations,
         "solve_time_s": rep.solve_time_s, "initial_guess": solution.initial_guess,

@@ -52,6 +52,8 @@ class Verification:
     max_violation: dict
     passed: bool
     failures: list
+    worst_fraction: float   # max over families of violation / tolerance (< 1 when passed)
+    worst_family: str
 
 
 def _np(x) -> np.ndarray:
@@ -101,7 +103,10 @@ def sample_and_verify(nlp: GaitNLP, solution: GaitSolution, rate_hz: float = 100
         tolerances["closure_drift"] = PENALTY_CLOSURE_TOLERANCE
     failures = [f"{k}: {v:.3g} > {tolerances[k][0]:.3g} {tolerances[k][1]}"
                 for k, v in violations.items() if v > tolerances[k][0]]
-    verification = Verification(violations, passed=not failures, failures=failures)
+    fractions = {k: v / tolerances[k][0] for k, v in violations.items()}
+    worst = max(fractions, key=fractions.get)
+    verification = Verification(violations, passed=not failures, failures=failures,
+                                worst_fraction=float(fractions[worst]), worst_family=worst)
 
     power = joint_power_terms(cols["dq"], cols["u"])
     energy = float(np.trapezoid(power.sum(axis=1), t))

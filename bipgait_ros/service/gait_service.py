@@ -262,7 +262,9 @@ class GaitService:
 
         period = ros_period_from_cycle(cycle)
         figures = {FIGURE_FIELDS[k]: float(cycle.figures[k]) for k in FIGURE_FIELDS}
-        figures["max_violation"] = float(max(cycle.verification["max_violation"].values()))
+        # families have different units (N, m, rad): the response carries the worst as a
+        # fraction of its family's tolerance; gait.json has each in its own unit
+        figures["max_violation"] = float(cycle.verification["worst_fraction"])
         figures["solve_time_s"] = float(solution.report.solve_time_s)
         peak = dict(zip(period.joint_names, np.abs(period.effort).max(axis=0).tolist()))
         return CacheEntry(key, solution, cycle, period, figures, peak, cache_path=cache_path,

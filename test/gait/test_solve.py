@@ -14,6 +14,7 @@ import pytest
 import yaml
 
 from bipgait_ros.export.files import SAMPLE_COLUMNS
+from bipgait_ros.gait.verify import TOLERANCES
 from bipgait_ros.model.dynamics import BipedDynamics
 from bipgait_ros.model.robot import load_robot
 from bipgait_ros.service.settings import packaged_robot_file
@@ -67,6 +68,10 @@ def test_cold_solve_is_a_verified_optimum(solved, speed):
     assert set(FAMILIES) <= set(gait["max_violation"])
     # torques and foot wrenches continuous across both switches (evaluated at the switches)
     assert gait["max_violation"]["torque_jump"] < 0.5 and gait["max_violation"]["force_jump"] < 2.0
+    worst = gait["worst_violation"]
+    assert worst["fraction_of_tolerance"] < 1.0
+    assert worst["fraction_of_tolerance"] == pytest.approx(
+        gait["max_violation"][worst["family"]] / TOLERANCES[worst["family"]][0], rel=1e-12)
     assert gait["solver"]["status"] == "Solve_Succeeded" and gait["solver"]["iterations"] > 0
     assert gait["model_sha256"] == load_robot(packaged_robot_file()).source_sha256
     assert set(gait["peak_torque"]) == {"u4", "u5", "u6", "u7", "u8", "u9"}

@@ -28,6 +28,9 @@ def test_solve_then_cache_memory_and_disk(make_service, fake_pool, tmp_path, sol
     assert first.success, first.message
     assert not first.from_cache and not first.warm_started
     assert first.figures["step_length"] == pytest.approx(solved_04[1].figures["step_length"], rel=1e-12)
+    # one number for families of different units: the worst fraction of its tolerance
+    assert first.figures["max_violation"] == pytest.approx(solved_04[1].verification["worst_fraction"], rel=1e-12)
+    assert 0.0 <= first.figures["max_violation"] < 1.0
     assert set(first.peak_torque) == {"l_hip_pitch", "l_knee_pitch", "l_ankle_pitch",
                                       "r_hip_pitch", "r_knee_pitch", "r_ankle_pitch"}
     files = list((tmp_path / "cache").glob("gait_v0400mmps_*.json"))
