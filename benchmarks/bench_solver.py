@@ -39,22 +39,15 @@ def one_run(solver_name: str, speed: float, mode: str) -> dict:
     if mode == "warm":
         source = solver if solver_name == "ipopt" else GaitSolver(robot, GaitOptions())
         warm = solve_and_verify(source, WARM_FROM[speed]).solution
-    # solve_and_verify retries a failed warm start cold; a warm run then reports both
-    # solves' time and iterations, flagged, never the cold retry alone.
-    started = time.perf_counter()
-    try:
-        result = solve_and_verify(solver, speed, warm_start=warm)
-        solution, verified, j = result.solution, True, result.cycle.figures["J"]
+    try:  # a failed warm start is reported as such, not retried cold
+        result = solve_and_verify(solver, speed, warm_start=warm, retry_cold=False)
+        rep, verified, j = result.solution.report, True, result.cycle.figures["J"]
     except GaitFailure as exc:
         if exc.solution is None:
             return {"setup_s": setup, "failure": str(exc)}
-        solution, verified, j = exc.solution, False, None
-    rep, run = solution.report, {}
-    failed_warm = solution.notes.get("warm_start_failed")
-    if failed_warm:
-        run = {"warm_start_failed": failed_warm, "solve_s_incl_retry": time.perf_counter() - started}
-    return {"setup_s": setup, "solve_s": run.get("solve_s_incl_retry", rep.solve_time_s),
-            "iterations": rep.iterations, "status": rep.status, "verified": verified, "J": j, **run}
+        rep, verified, j = exc.solution.report, False, None
+    return {"setup_s": setup, "solve_s": rep.solve_time_s, "iterations": rep.iterations,
+            "status": rep.status, "verified": verified, "J": j}
 
 
 def main() -> int:

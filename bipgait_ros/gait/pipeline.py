@@ -44,12 +44,16 @@ def solve_and_verify(
     shape: GuessShape = GuessShape(),
     on_progress: Callable[[Progress], None] | None = None,
     cancel: threading.Event | None = None,
+    retry_cold: bool = True,
 ) -> GaitResult:
     """A verified optimum at ``speed``, or :class:`GaitFailure` saying why not.
 
     A warm start that fails (no optimum, or one that fails verification) is retried once
-    from the cold guess: a neighbour's optimum is a convenience, never a reason to fail.
+    from the cold guess (unless ``retry_cold`` is false, as for timing warm starts): a
+    neighbour's optimum is a convenience, never a reason to fail.
     """
+    if warm_start is not None and not retry_cold:
+        return _solve_once(solver, speed, warm_start, shape, on_progress, cancel)
     if warm_start is not None:
         try:
             return _solve_once(solver, speed, warm_start, shape, on_progress, cancel)
