@@ -336,8 +336,12 @@ class GaitNLP:
         inf = np.inf
         for phase in (ds, ss):
             g.add("torque", phase["u"] / u_max, -1.0, 1.0)  # eq. (30)
-            n = phase["joints"].shape[1]
-            g.add("joint_bounds", phase["joints"], np.repeat(joint_lo, n, 1), np.repeat(joint_hi, n, 1))
+        if self.options.closure == "exact":
+            # the rear leg in double support is placed by inverse kinematics: its joints
+            # are bounded at the instants; splined legs on the dense grid (below)
+            rear, n = slice(3, 6), ds["joints"].shape[1]
+            g.add("joint_bounds", ds["joints"][rear, :], np.repeat(joint_lo[rear], n, 1),
+                  np.repeat(joint_hi[rear], n, 1))
 
         # Double support (eqs. 27, 31): rows 0-1 front heel F_F, rows 6-7 rear toe F_R.
         # F_F(0) = 0 and F_R(T_DS) = 0 are equalities (below), so skip those ends here.
