@@ -154,16 +154,13 @@ class GaitNLP:
         return p_ds, p_ss, t_ds, t_ss, l_s
 
     def phase_at(self, phase: str, p, duration, l_s, tau):
-        """Evaluate a phase's point function at normalised times tau (symbolic or numeric)."""
+        """The phase's instant outputs (POINT_OUTPUTS, the cost density and, in single
+        support, the obstacle margins) at normalised times tau, from spline data p."""
         spline = self.spline_ds if phase == "double_support" else self.spline_ss
-        f = getattr(self.phases, phase)
-        b0, b1, b2 = (ca.DM(spline.basis(tau, d)) for d in (0, 1, 2))
-        qc = ca.mtimes(b0, p).T
-        dqc = ca.mtimes(b1, p).T / duration
-        ddqc = ca.mtimes(b2, p).T / duration**2
         n = len(np.atleast_1d(tau))
-        out = f.map(n)(qc, dqc, ddqc, ca.repmat(l_s, 1, n))
-        return dict(zip(f.name_out(), out))
+        y = ca.vertcat(*[ca.mtimes(ca.DM(spline.basis(tau, d)), p).T for d in (0, 1, 2)])
+        out = self.instant[phase].map(n)(ca.vertcat(y, ca.repmat(duration, 1, n), ca.repmat(l_s, 1, n)))
+        return {k: out[rows, :] for k, rows in self.output_rows[phase].items()}
 
     # -- the NLP --------------------------------------------------------------------
     def _instants(self, knots, checks_per_interval):

@@ -11,12 +11,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 
 from bipgait_ros.gait.cycle import DOUBLE_SUPPORT, SINGLE_SUPPORT, GaitCycle
-from bipgait_ros.gait.nlp import GaitNLP
-from bipgait_ros.gait.phases import obstacle_height
+from bipgait_ros.gait.nlp import OBSTACLE_SCALE, GaitNLP
 from bipgait_ros.gait.solve import GaitSolution
 from bipgait_ros.gait.splines import gauss_legendre_points
 from bipgait_ros.gait.transitions import SWAP
@@ -161,11 +159,8 @@ def _path_violations(nlp: GaitNLP, ds: dict, ss: dict, l_s: float) -> dict:
     tangential, normal = ss["forces"][0], ss["forces"][1] + ss["forces"][3]
     out["unilaterality"] = max(out["unilaterality"], _excess(ss["forces"][[1, 3]], 0.0))
     out["friction"] = max(out["friction"], _excess(f * normal - np.abs(tangential), 0.0))
+    out["obstacle"] = _excess(ss["obstacle"] * OBSTACLE_SCALE, 0.0)  # swing heel and toe, m
     l_f = r.foot_geometry.sole_length
-    feet = ss["feet"]
-    for x_row, y_row in ((4, 5), (6, 7)):
-        height = np.array(obstacle_height(feet[x_row], l_s, l_f, r.obstacle_height), dtype=float).ravel()
-        out["obstacle"] = max(out["obstacle"], _excess(feet[y_row] - height, 0.0))
     # Closure (eq. 10) and the stance foot: contact points stay on their ground points.
     rear_toe = np.array([l_f - l_s, 0.0])[:, None]
     drift = [np.abs(ds["feet"][0:2]).max(), np.abs(ds["feet"][6:8] - rear_toe).max(),
@@ -206,16 +201,12 @@ def _switch_jumps(nlp: GaitNLP, p_ds, p_ss, t_ds, t_ss, l_s) -> dict:
 def _refined_criterion(nlp: GaitNLP, p_ds, p_ss, t_ds, t_ss, l_s) -> float:
     """J with twice the Gauss points per interval (the quadrature-accuracy check)."""
     o = nlp.options
-    wmat = nlp.dyn.W
     parts = []
     for phase, p, duration, knots in (("double_support", p_ds, t_ds, o.knots_ds),
                                       ("single_support", p_ss, t_ss, o.knots_ss)):
         nodes, weights = gauss_legendre_points(knots - 1, 2 * o.quadrature_per_interval)
-        out = _phase_samples(nlp, phase, p, duration, l_s, nodes)
-        u = out["u"]
-        integrand = np.einsum("in,ij,jn->n", u, wmat, u)
-        if phase == "double_support" and o.closure == "penalty":  # eq. (18)'s penalty
-            integrand = integrand + o.closure_weight * np.sum(_np(nlp.closure_residual(ca.DM(out["feet"]), l_s)) ** 2, axis=0)
-        parts.append(duration * float(integrand @ weights))
+        # the NLP's own cost density (eqs. 59, 17-18), only the quadrature differs
+        cost = _phase_samples(nlp, phase, p, duration, l_s, nodes)["cost"]
+        parts.append(float(cost.ravel() @ weights))
     xi = nlp.robot.xi
     return (1.0 - xi) * parts[0] + xi * parts[1]
