@@ -86,7 +86,6 @@ class StructuredDerivatives:
     """grad_f, jac_g and hess_lag of a GaitNLP in the signatures ``nlpsol`` takes."""
 
     def __init__(self, nlp: GaitNLP, compile_dir: Path | None = None, compile: bool = True):
-        self.nlp = nlp
         z, speed = ca.SX.sym("z", nlp.n_z), ca.SX.sym("speed")
         outputs = [ca.SX.sym("O", nlp.instant[ph].size1_out(0), nlp.lifted[ph]["n"]) for ph in PHASES]
         o_all = ca.vertcat(*[ca.vec(o) for o in outputs])
@@ -132,32 +131,27 @@ class StructuredDerivatives:
         mf, mg = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
         f0, gf0, g0, jg0 = rest(x, p)
         s = ca.MX(s0) + p * ca.MX(s1)
-        row = 0
-        phase_parts = []
-        for ph in PHASES:
-            n, n_a = nlp.lifted[ph]["n"], nlp.instant[ph].size1_in(0)
-            s_ph = s[row:row + n * n_a, :]
-            row += n * n_a
+        hess = rest_hessian(x, p, mf, mg)
+        o_parts, d_parts, arg_row, out_row = [], [], 0, 0
+        for ph in PHASES:  # per phase: its rows of S (arguments) and columns of E (outputs)
+            n, n_a, n_out = nlp.lifted[ph]["n"], nlp.instant[ph].size1_in(0), nlp.instant[ph].size1_out(0)
+            s_ph = s[arg_row:arg_row + n * n_a, :]
+            cols = list(range(out_row, out_row + n * n_out))
+            arg_row, out_row = arg_row + n * n_a, out_row + n * n_out
             a_ph = ca.reshape(ca.mtimes(s_ph, x), n_a, n)
             out, jac = blocks["jac_" + ph].map(n)(a_ph)
-            phase_parts.append((ph, n, n_a, s_ph, a_ph, out,
-                                ca.mtimes(ca.diagcat(*ca.horzsplit(jac, n_a)), s_ph)))
-        o_val = ca.vertcat(*[ca.vec(part[5]) for part in phase_parts])
-        d = ca.vertcat(*[part[6] for part in phase_parts])
-        f_val = f0 + ca.mtimes(ca.MX(e), o_val)
-        g_val = g0 + ca.mtimes(ca.MX(big_e), o_val)
-        self.grad_f = ca.Function("nlp_grad_f", [x, p], [f_val, gf0 + ca.mtimes(d.T, ca.MX(e.T))],
-                                  ["x", "p"], ["f", "grad_f_x"])
-        self.jac_g = ca.Function("nlp_jac_g", [x, p], [g_val, jg0 + ca.mtimes(ca.MX(big_e), d)],
-                                 ["x", "p"], ["g", "jac_g_x"])
-        mu = ca.mtimes(ca.MX(big_e.T), mg) + mf * ca.MX(e.T)
-        hess, start = rest_hessian(x, p, mf, mg), 0
-        for ph, n, n_a, s_ph, a_ph, _, _ in phase_parts:
-            n_out = nlp.instant[ph].size1_out(0)
-            mu_ph = ca.reshape(mu[start:start + n_out * n], n_out, n)
-            start += n_out * n
-            h_blocks = blocks["hes_" + ph].map(n)(a_ph, mu_ph)
+            o_parts.append(ca.vec(out))
+            d_parts.append(ca.mtimes(ca.diagcat(*ca.horzsplit(jac, n_a)), s_ph))
+            mu_ph = ca.mtimes(ca.MX(big_e[:, cols].T), mg) + mf * ca.MX(e[:, cols].T)  # the instants' multipliers
+            h_blocks = blocks["hes_" + ph].map(n)(a_ph, ca.reshape(mu_ph, n_out, n))
             hess = hess + ca.mtimes(s_ph.T, ca.mtimes(ca.diagcat(*ca.horzsplit(h_blocks, n_a)), s_ph))
+        o_val, d = ca.vertcat(*o_parts), ca.vertcat(*d_parts)
+        self.grad_f = ca.Function("nlp_grad_f", [x, p], [f0 + ca.mtimes(ca.MX(e), o_val),
+                                                         gf0 + ca.mtimes(d.T, ca.MX(e.T))],
+                                  ["x", "p"], ["f", "grad_f_x"])
+        self.jac_g = ca.Function("nlp_jac_g", [x, p], [g0 + ca.mtimes(ca.MX(big_e), o_val),
+                                                       jg0 + ca.mtimes(ca.MX(big_e), d)],
+                                 ["x", "p"], ["g", "jac_g_x"])
         self.hess_lag = ca.Function("nlp_hess_l", [x, p, mf, mg], [ca.triu(hess)],
                                     ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
 
