@@ -24,6 +24,8 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", sorted(glob("config/*.yaml"))),
     ],
+    # The seed table (gait/seeds.py): solved gaits that first solves start from.
+    package_data={package_name: ["data/seeds/*.npz"]},
     install_requires=["setuptools"],
     zip_safe=False,
     entry_points={

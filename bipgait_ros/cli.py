@@ -86,6 +86,10 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output directory (created if needed)")
     add_model_arguments(p)
     p.add_argument("--warm-start", metavar="DIR0", help="an earlier output directory to start from")
+    p.add_argument("--seeds", metavar="DIR", help="where to look for a seed table of this robot file and "
+                   "these options (default: the package's data/seeds); one that spans the speed gives "
+                   "the start when there is no --warm-start")
+    p.add_argument("--no-seeds", action="store_true", help="start from the cold guess, not the seed table")
     p.add_argument("--max-iter", type=int, default=3000, help="IPOPT iteration limit (default 3000)")
     p.add_argument("--min-speed", type=float, default=defaults.min_speed,
                    help=f"lowest accepted speed (default {defaults.min_speed})")
@@ -114,6 +118,7 @@ def run_solve(args: argparse.Namespace) -> int:
     from bipgait_ros.export.plots import write_plots
     from bipgait_ros.gait.nlp import GaitOptions
     from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
+    from bipgait_ros.gait.seeds import find_seed_table
     from bipgait_ros.gait.slsqp import SlsqpSolver
     from bipgait_ros.gait.solve import GaitSolver
     from bipgait_ros.model.robot import RobotConfigError, load_robot
@@ -160,10 +165,14 @@ def run_solve(args: argparse.Namespace) -> int:
         result.solution.notes["multistart"] = {"spread": spread(rows), "starts": rows}
     else:
         solver = (SlsqpSolver if args.solver == "slsqp" else GaitSolver)(robot, options)
-        print(f"model set-up {solver.setup_time_s:.2f} s; solving {speed} m/s "
-              f"({'warm from ' + args.warm_start if warm else 'cold start'})", file=sys.stderr)
+        seeds, start = None, "warm from " + args.warm_start if warm else "cold start"
+        if warm is None and not args.no_seeds:
+            seeds, note = find_seed_table(robot.source_sha256, options, solver.nlp, args.seeds)
+            start = (f"cold start; {note}" if seeds is None else f"warm from the {note}" if seeds.covers(speed)
+                     else f"cold start; the speed is outside the {note}")
+        print(f"model set-up {solver.setup_time_s:.2f} s; solving {speed} m/s ({start})", file=sys.stderr)
         try:
-            result = solve_and_verify(solver, speed, warm_start=warm)
+            result = solve_and_verify(solver, speed, warm_start=warm, seeds=seeds)
         except GaitFailure as exc:
             if exc.cycle is not None:  # solved but not verified: keep the evidence, apart
                 write_gait_json(out / REJECTED_FILE, exc.cycle, exc.solution)
@@ -232,6 +241,58 @@ def run_atlas(args: argparse.Namespace) -> int:
     return EXIT_OK if feasible else EXIT_FAILED
 
 
+# --- bipgait seeds -----------------------------------------------------------------
+def add_seeds_parser(subparsers) -> argparse.ArgumentParser:
+    from bipgait_ros.gait.seeds import SEED_SPEEDS, SEED_START_SPEED
+
+    p = subparsers.add_parser(
+        "seeds",
+        help="solve the seed table (first gaits start warm from it) and write it into a directory",
+        description="Solve the sweep of speeds as `bipgait atlas` does and write the verified "
+        "optima with their multipliers as seeds_<robot and options digest>.npz into --out. The "
+        "package's table lives in bipgait_ros/data/seeds: regenerate it with `bipgait seeds "
+        "--out bipgait_ros/data/seeds` after changing config/bip.yaml or the default options.")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--speeds", default=SEED_SPEEDS, help=f"START:STOP:STEP or a comma list, m/s "
+                   f"(default {SEED_SPEEDS})")
+    p.add_argument("--start-speed", type=float, default=SEED_START_SPEED,
+                   help=f"where the sweep starts cold (default {SEED_START_SPEED} m/s)")
+    add_model_arguments(p)
+    p.set_defaults(handler=run_seeds)
+    return p
+
+
+def run_seeds(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from bipgait_ros.gait.atlas import parse_speeds
+    from bipgait_ros.gait.nlp import GaitOptions
+    from bipgait_ros.gait.seeds import build_seed_table, table_file_name
+    from bipgait_ros.gait.solve import GaitSolver
+    from bipgait_ros.model.robot import RobotConfigError, load_robot
+    from bipgait_ros.service.settings import packaged_robot_file
+
+    try:
+        speeds = parse_speeds(args.speeds)
+        if len(speeds) < 2 or min(speeds) <= 0:
+            raise ValueError("give two or more positive speeds")
+        robot = load_robot(args.robot or packaged_robot_file())
+    except (ValueError, OSError, RobotConfigError) as exc:
+        print(f"bipgait seeds: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    solver = GaitSolver(robot, GaitOptions(knots_ds=args.knots_ds, knots_ss=args.knots_ss))
+    try:
+        table, failures = build_seed_table(solver, speeds, args.start_speed,
+                                           log=lambda m: print(m, file=sys.stderr))
+    except RuntimeError as exc:
+        print(f"bipgait seeds: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    path = table.save(Path(args.out) / table_file_name(robot.source_sha256, solver.options))
+    print(f"seed table of {len(table.speeds)} speeds ({table.speeds[0]:.2f}-{table.speeds[-1]:.2f} m/s)"
+          + (f"; left out: {'; '.join(failures)}" if failures else "") + f"; wrote {path}")
+    return EXIT_OK
+
+
 # --- bipgait replay ----------------------------------------------------------------
 def add_replay_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
@@ -270,6 +331,7 @@ def run_replay(args: argparse.Namespace) -> int:
 SUBCOMMANDS = [
     add_solve_parser,
     add_atlas_parser,
+    add_seeds_parser,
     add_request_parser,
     add_replay_parser,
 ]

@@ -11,6 +11,7 @@ from typing import Callable
 
 from bipgait_ros.gait.cycle import GaitCycle
 from bipgait_ros.gait.guess import GuessShape
+from bipgait_ros.gait.seeds import SeedTable
 from bipgait_ros.gait.solve import GaitSolution, GaitSolver, Progress, SolveCancelled
 from bipgait_ros.gait.verify import sample_and_verify
 
@@ -45,13 +46,18 @@ def solve_and_verify(
     on_progress: Callable[[Progress], None] | None = None,
     cancel: threading.Event | None = None,
     retry_cold: bool = True,
+    seeds: SeedTable | None = None,
 ) -> GaitResult:
     """A verified optimum at ``speed``, or :class:`GaitFailure` saying why not.
+
+    Without ``warm_start``, a seed table (``seeds.py``) that spans ``speed`` gives one.
 
     A warm start that fails (no optimum, or one that fails verification) is retried once
     from the cold guess (unless ``retry_cold`` is false, as for timing warm starts): a
     neighbour's optimum is a convenience, never a reason to fail.
     """
+    if warm_start is None and seeds is not None and seeds.covers(speed):
+        warm_start = seeds.warm_start(solver.nlp, solver.options, speed)
     if warm_start is not None and not retry_cold:
         return _solve_once(solver, speed, warm_start, shape, on_progress, cancel)
     if warm_start is not None:
@@ -61,7 +67,8 @@ def solve_and_verify(
             if exc.reason == "cancelled":
                 raise
             result = _solve_once(solver, speed, None, shape, on_progress, cancel)
-            result.solution.notes["warm_start_failed"] = f"from {warm_start.speed:.3f} m/s: {exc}"
+            result.solution.notes["warm_start_failed"] = (
+                f"{warm_start.notes.get('seed_table') or f'from {warm_start.speed:.3f} m/s'}: {exc}")
             return result
     return _solve_once(solver, speed, None, shape, on_progress, cancel)
 

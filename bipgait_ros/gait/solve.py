@@ -45,6 +45,8 @@ class SolverReport:
     solve_time_s: float
     setup_time_s: float
     message: str = ""
+    evaluation_time_s: float | None = None  # of solve_time_s: f, g and their derivatives (the rest
+                                            # is IPOPT's linear algebra and bookkeeping)
 
 
 @dataclass
@@ -195,7 +197,7 @@ class GaitSolver:
             if warm_start.options != self.options or len(warm_start.z) != self.nlp.n_z:
                 raise ValueError("the warm start was solved with other options (knots, split, ...)")
             z0 = self.nlp.lift(rescaled_warm_start(self.nlp, warm_start, speed), speed)
-            origin = f"warm start from {warm_start.speed:.3f} m/s"
+            origin = warm_start.notes.get("seed_table") or f"warm start from {warm_start.speed:.3f} m/s"
             if warm_start.lam_g is not None and warm_start.lam_x is not None:
                 multipliers = (warm_start.lam_x, warm_start.lam_g)
         else:
@@ -226,6 +228,7 @@ class GaitSolver:
         report = SolverReport(
             name="ipopt", status=status, success=status in IPOPT_SUCCESS,
             iterations=int(stats["iter_count"]), solve_time_s=elapsed, setup_time_s=self.setup_time_s,
+            evaluation_time_s=sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_")),
         )
         z = np.array(sol["x"]).ravel()
         if speed is None:  # a non-periodic step: its mean speed, l_s / step time

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from bipgait_ros.export.files import (SolutionFileError, atomic_write_text, gait_summary, read_solution,
                                       solution_record)
-from bipgait_ros.gait.nlp import FORMULATION
+from bipgait_ros.gait.seeds import options_sha256 as options_hash
 
 FORMAT = "bipgait_ros.gait_cache/1"
 _FILE = re.compile(r"gait_v(\d{4,5})mmps_([0-9a-f]{16})\.json")
@@ -27,12 +27,6 @@ _FILE = re.compile(r"gait_v(\d{4,5})mmps_([0-9a-f]{16})\.json")
 
 class CacheError(ValueError):
     """A cache file that cannot be served (corrupt, mismatched or failing verification)."""
-
-
-def options_hash(options) -> str:
-    """Hash of the solver options and of the NLP's formulation (its unknowns' layout)."""
-    data = {**options.as_dict(), "formulation": FORMULATION}
-    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
 
 def speed_mm(speed: float) -> int:

@@ -360,8 +360,9 @@ class GaitService:
         settings = self.settings
         self._ensure_bag(entry, settings)
         rep = result.solution.report
-        how = f"warm-started from {fmt_speed(flight.warm_from)} m/s" if flight.warm_from is not None \
-            else "cold start"
+        start = result.solution.initial_guess
+        how = (f"warm-started from {fmt_speed(flight.warm_from)} m/s" if flight.warm_from is not None
+               else f"warm-started from the {start}" if start.startswith("seed table") else "cold start")
         msg = (f"solved {fmt_speed(key.speed)} m/s ({how}): {rep.name.upper()} {rep.status}, "
                f"{rep.iterations} iterations, {rep.solve_time_s:.2f} s; verified on the 1 kHz grid")
         self._log(logging.INFO, f"{msg}; cache {entry.cache_path or '-'}; bag {entry.bag_path or '-'}")

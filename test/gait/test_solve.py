@@ -1,7 +1,7 @@
 """Cold solves at the paper's two speeds through ``bipgait solve`` (issue 4's checks).
 
-Each speed is solved once per session, both in parallel in their own processes; the
-tests then read what the command wrote, as a user would.
+Each speed is solved once per session (the ``solved`` fixture of conftest.py, from the
+cold guess); the tests then read what the command wrote, as a user would.
 """
 import csv
 import json
@@ -19,26 +19,12 @@ from bipgait_ros.model.dynamics import BipedDynamics
 from bipgait_ros.model.robot import load_robot
 from bipgait_ros.service.settings import packaged_robot_file
 
-SPEEDS = (0.4, 1.3)
 FAMILIES = ("unilaterality", "friction", "torque", "joint_bounds", "obstacle", "foot_ground",
             "closure_drift", "state_jump", "acceleration_jump", "torque_jump", "force_jump", "quadrature")
 
 
 def bipgait(*args):
     return [sys.executable, "-m", "bipgait_ros.cli", *args]
-
-
-@pytest.fixture(scope="session")
-def solved(tmp_path_factory):
-    root = tmp_path_factory.mktemp("solve")
-    procs = {v: subprocess.Popen(bipgait("solve", "--speed", str(v), "--out", str(root / f"v{v}")),
-                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for v in SPEEDS}
-    out = {}
-    for v, proc in procs.items():
-        stdout, stderr = proc.communicate(timeout=1500)
-        out[v] = (proc.returncode, stdout, stderr, root / f"v{v}")
-    return out
 
 
 def read_samples(path: Path):
@@ -49,7 +35,7 @@ def read_samples(path: Path):
     return header, rows
 
 
-@pytest.mark.parametrize("speed", SPEEDS)
+@pytest.mark.parametrize("speed", (0.4, 1.3))
 def test_cold_solve_is_a_verified_optimum(solved, speed):
     code, stdout, stderr, out = solved[speed]
     assert code == 0, stderr
@@ -78,7 +64,7 @@ def test_cold_solve_is_a_verified_optimum(solved, speed):
     assert 0.2 <= gait["step_length"] <= 1.0 and 0.0 < gait["ds_share"] < 1.0
 
 
-@pytest.mark.parametrize("speed", SPEEDS)
+@pytest.mark.parametrize("speed", (0.4, 1.3))
 def test_samples_satisfy_the_equations_of_motion(solved, speed):
     """Every 1 kHz sample obeys eq. (12) with the model's own dynamics and the written forces."""
     code, _, stderr, out = solved[speed]
