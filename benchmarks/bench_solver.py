@@ -8,7 +8,8 @@ derivatives, as IPOPT's statistics count them) and the rest (the linear algebra)
 Modes:
   cold        from the cold guess of guess.py (today's start for an unknown robot file);
   warm        first solves (untimed, with IPOPT for both solvers, so that both start from
-              the same point) the speed 0.1 m/s away, then times the solve started from it;
+              the same point; from the seed table, which holds it) the speed 0.1 m/s away,
+              then times the solve started from it;
   seed        the first gait of a process for the packaged robot: warm from the packaged
               seed table (gait/seeds.py; at an atlas speed its own entry, between two the
               blend of the neighbours);
@@ -55,36 +56,42 @@ def one_run(solver_name: str, speed: float, mode: str) -> dict:
     setup = time.perf_counter() - started
     ipopt = solver if solver_name == "ipopt" else GaitSolver(robot, GaitOptions())
     seeds = None
-    if mode in ("seed", "transition"):
+    if mode in ("seed", "warm", "transition"):
         seeds, note = find_seed_table(robot.source_sha256, ipopt.options, ipopt.nlp)
         if seeds is None:
             return {"setup_s": setup, "failure": note}
     if mode == "transition":
+        from bipgait_ros.gait.nlp import BOUNDED_STEP
         from bipgait_ros.gait.steps import StepSolvers, solve_transition
 
         solvers = StepSolvers(robot, ipopt.options, cycle=ipopt)
         a, b = (solve_and_verify(ipopt, v, seeds=seeds) for v in (neighbour(speed), speed))
+        solvers.get(BOUNDED_STEP)  # its set-up is not the solve's
+        started = time.perf_counter()
         try:
-            rep = solve_transition(solvers, a, b).solution.report
-            verified, j = True, None
+            step = solve_transition(solvers, a, b)
+            rep, verified, j = step.solution.report, True, step.figures.get("J")
         except GaitFailure as exc:
             if exc.solution is None:
                 return {"setup_s": setup, "failure": str(exc)}
             rep, verified, j = exc.solution.report, False, None
-        return _row(setup, rep, verified, j)
-    warm = solve_and_verify(ipopt, neighbour(speed)).solution if mode == "warm" else None
+        return _row(setup, rep, verified, j, time.perf_counter() - started)
+    warm = solve_and_verify(ipopt, neighbour(speed), seeds=seeds).solution if mode == "warm" else None
+    started = time.perf_counter()
     try:  # a failed warm start is reported as such, not retried cold
-        result = solve_and_verify(solver, speed, warm_start=warm, retry_cold=False, seeds=seeds)
+        result = solve_and_verify(solver, speed, warm_start=warm, retry_cold=False,
+                                  seeds=seeds if mode == "seed" else None)
         rep, verified, j = result.solution.report, True, result.cycle.figures["J"]
     except GaitFailure as exc:
         if exc.solution is None:
             return {"setup_s": setup, "failure": str(exc)}
         rep, verified, j = exc.solution.report, False, None
-    return _row(setup, rep, verified, j)
+    return _row(setup, rep, verified, j, time.perf_counter() - started)
 
 
-def _row(setup: float, rep, verified: bool, j) -> dict:
-    return {"setup_s": setup, "solve_s": rep.solve_time_s, "iterations": rep.iterations,
+def _row(setup: float, rep, verified: bool, j, total: float) -> dict:
+    """``total``: the solve with its start (seed look-up, lifting) and the 1 kHz verification."""
+    return {"setup_s": setup, "solve_s": rep.solve_time_s, "total_s": total, "iterations": rep.iterations,
             "evaluation_s": rep.evaluation_time_s, "status": rep.status, "verified": verified, "J": j}
 
 
@@ -128,7 +135,8 @@ def main() -> int:
                 ok = [r for r in runs if "solve_s" in r]
                 row = {"solver": solver_name, "speed": speed, "mode": mode, "runs": runs}
                 if ok:
-                    row.update({k: statistics.median(r[k] for r in ok) for k in ("setup_s", "solve_s", "iterations")})
+                    row.update({k: statistics.median(r[k] for r in ok)
+                                for k in ("setup_s", "solve_s", "total_s", "iterations")})
                     row["solve_range_s"] = [min(r["solve_s"] for r in ok), max(r["solve_s"] for r in ok)]
                     split = [_per_iteration_ms(r) for r in ok if _per_iteration_ms(r)[0] is not None]
                     if split:
@@ -137,10 +145,11 @@ def main() -> int:
                     row["verified"] = sum(r["verified"] for r in ok)
                     row["J"] = sorted({r["J"] for r in ok if r["J"] is not None})
                 results.append(row)
-                per_it = (f"  eval {row['evaluation_ms_per_iteration']:5.1f} + rest {row['rest_ms_per_iteration']:5.1f}"
-                          " ms/it" if "evaluation_ms_per_iteration" in row else "")
+                per_it = (f"  eval {row['evaluation_ms_per_iteration']:5.1f} + rest "
+                          f"{row['rest_ms_per_iteration']:5.1f} ms/it" if "evaluation_ms_per_iteration" in row else "")
                 print(f"{solver_name:6s} {speed:4.2f} m/s {mode:10s}: "
-                      + (f"setup {row['setup_s']:6.2f} s  solve {row['solve_s']:7.3f} s  "
+                      + (f"setup {row['setup_s']:6.2f} s  solve {row['solve_s']:7.3f} s "
+                         f"(with verification {row['total_s']:6.3f})  "
                          f"{row['iterations']:6.0f} it{per_it}  verified {row['verified']}/{len(runs)}"
                          f"  J {row['J']}" if ok else "no run succeeded: "
                          + str(runs[0].get("failure", ""))[-300:]), flush=True)

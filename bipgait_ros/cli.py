@@ -196,13 +196,20 @@ def add_atlas_parser(subparsers) -> argparse.ArgumentParser:
         description="Solve every speed of the sweep (cold at --start-speed, then outward with "
         "warm starts from the neighbour), write atlas.json (one row per speed) and atlas.png "
         "(step length, step time, DS share, energy per metre, peak torques against speed).")
-    p.add_argument("--speeds", required=True, help="START:STOP:STEP (inclusive) or a comma list, m/s")
+    add_sweep_arguments(p)
+    p.set_defaults(handler=run_atlas)
+    return p
+
+
+def add_sweep_arguments(p: argparse.ArgumentParser, speeds: str | None = None) -> None:
+    """--speeds (required unless a default is given), --out, --start-speed and the model's."""
+    p.add_argument("--speeds", required=speeds is None, default=speeds,
+                   help="START:STOP:STEP (inclusive) or a comma list, m/s"
+                   + (f" (default {speeds})" if speeds else ""))
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--start-speed", type=float, default=0.8,
                    help="where the sweep starts cold (default 0.8 m/s, the nearest listed speed)")
     add_model_arguments(p)
-    p.set_defaults(handler=run_atlas)
-    return p
 
 
 def run_atlas(args: argparse.Namespace) -> int:
@@ -243,7 +250,7 @@ def run_atlas(args: argparse.Namespace) -> int:
 
 # --- bipgait seeds -----------------------------------------------------------------
 def add_seeds_parser(subparsers) -> argparse.ArgumentParser:
-    from bipgait_ros.gait.seeds import SEED_SPEEDS, SEED_START_SPEED
+    from bipgait_ros.gait.seeds import SEED_SPEEDS
 
     p = subparsers.add_parser(
         "seeds",
@@ -252,12 +259,7 @@ def add_seeds_parser(subparsers) -> argparse.ArgumentParser:
         "optima with their multipliers as seeds_<robot and options digest>.npz into --out. The "
         "package's table lives in bipgait_ros/data/seeds: regenerate it with `bipgait seeds "
         "--out bipgait_ros/data/seeds` after changing config/bip.yaml or the default options.")
-    p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--speeds", default=SEED_SPEEDS, help=f"START:STOP:STEP or a comma list, m/s "
-                   f"(default {SEED_SPEEDS})")
-    p.add_argument("--start-speed", type=float, default=SEED_START_SPEED,
-                   help=f"where the sweep starts cold (default {SEED_START_SPEED} m/s)")
-    add_model_arguments(p)
+    add_sweep_arguments(p, SEED_SPEEDS)
     p.set_defaults(handler=run_seeds)
     return p
 

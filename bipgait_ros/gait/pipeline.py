@@ -57,7 +57,7 @@ def solve_and_verify(
     neighbour's optimum is a convenience, never a reason to fail.
     """
     if warm_start is None and seeds is not None and seeds.covers(speed):
-        warm_start = seeds.warm_start(solver.nlp, solver.options, speed)
+        warm_start = seeds.warm_start(solver.options, speed)
     if warm_start is not None and not retry_cold:
         return _solve_once(solver, speed, warm_start, shape, on_progress, cancel)
     if warm_start is not None:

@@ -1,13 +1,13 @@
 """A seed table: verified optima at the atlas speeds, shipped with the package as data.
 
-A first gait at any speed the table spans starts warm from the table (the neighbours'
-optima moved to the requested speed and blended, with their IPOPT multipliers) instead
-of the cold guess of ``guess.py``; the solve and the 1 kHz verification stay the judge,
+A first gait at any speed the table spans starts warm from the table (an optimum of it,
+moved to the requested speed as any warm start, with its IPOPT multipliers) instead of
+the cold guess of ``guess.py``; the solve and the 1 kHz verification stay the judge,
 the table only saves iterations. A table belongs to one robot file and one set of
 options: its file name and contents carry the robot file's sha256 and the options'
 hash (:func:`options_sha256`, as the service cache's keys), and a table of another
-robot file or other options is ignored, with a note saying so. Regenerate the packaged table after changing ``config/bip.yaml`` or the
-default options with one command::
+robot file or other options is ignored, with a note saying so. Regenerate the packaged
+table after changing ``config/bip.yaml`` or the default options with one command::
 
     bipgait seeds --out bipgait_ros/data/seeds
 """
@@ -21,13 +21,11 @@ from pathlib import Path
 import numpy as np
 
 from bipgait_ros.gait.nlp import FORMULATION, GaitNLP, GaitOptions
-from bipgait_ros.gait.solve import GaitSolution, SolverReport, rescaled_warm_start
+from bipgait_ros.gait.solve import GaitSolution, SolverReport
 
 FORMAT = "bipgait_ros.seed_table/1"
 SEED_SPEEDS = "0.2:1.6:0.1"
 """The atlas speeds the packaged table holds, m/s."""
-SEED_START_SPEED = 0.8
-"""Where the generating sweep starts cold (as ``bipgait atlas``)."""
 
 
 def options_sha256(options: GaitOptions) -> str:
@@ -64,46 +62,37 @@ class SeedTable:
     J: np.ndarray
     model_sha256: str
     options_sha256: str
+    start_speed: float    # where the generating sweep started cold
 
     def covers(self, speed: float) -> bool:
         return bool(self.speeds[0] - 1e-9 <= speed <= self.speeds[-1] + 1e-9)
 
-    def warm_start(self, nlp: GaitNLP, options: GaitOptions, speed: float) -> GaitSolution:
-        """A warm start at ``speed``: the two neighbouring optima, each moved to ``speed``
-        at its own step length (as any warm start), blended linearly in speed, with
-        their multipliers blended alike.
+    def warm_start(self, options: GaitOptions, speed: float) -> GaitSolution:
+        """The warm start of a solve at ``speed``: the table's optimum there, or between two
+        table speeds the one on the side the generating sweep came from (it reached this
+        interval from there: the same branch of optima, and fewer iterations than the
+        other neighbour or a blend of both, docs/SOLVER.md).
         """
         if not self.covers(speed):
             raise ValueError(f"{speed} m/s is outside the seed table's "
                              f"{self.speeds[0]:.2f}-{self.speeds[-1]:.2f} m/s")
-        hi = int(np.clip(np.searchsorted(self.speeds, speed), 1, len(self.speeds) - 1))
-        lo = hi - 1
-        a = float(np.clip((speed - self.speeds[lo]) / (self.speeds[hi] - self.speeds[lo]), 0.0, 1.0))
-        moved = [rescaled_warm_start(nlp, self._entry(k, options), speed) for k in (lo, hi)]
-        w = (1.0 - a) * moved[0] + a * moved[1]
-
-        def blend(x):
-            return (1.0 - a) * x[lo] + a * x[hi]
-
-        where = (f"{self.speeds[lo]:.2f}" if a == 0.0 else f"{self.speeds[hi]:.2f}" if a == 1.0
-                 else f"{self.speeds[lo]:.2f}/{self.speeds[hi]:.2f}")
-        seed = GaitSolution(float(speed), nlp.lift(w, speed), self._report(), options, "seed table",
-                            lam_x=blend(self.lam_x), lam_g=blend(self.lam_g))
-        seed.notes["seed_table"] = f"seed table ({where} m/s)"
+        k = int(np.argmin(np.abs(self.speeds - speed)))  # at a table speed, or around the start
+        if abs(self.speeds[k] - speed) > 1e-9:
+            hi = int(np.clip(np.searchsorted(self.speeds, speed), 1, len(self.speeds) - 1))
+            if self.speeds[hi - 1] >= self.start_speed:    # the sweep went up through here
+                k = hi - 1
+            elif self.speeds[hi] <= self.start_speed:      # and down through here
+                k = hi
+        seed = GaitSolution(float(self.speeds[k]), self.z[k], SolverReport("seed table", "stored", True, 0, 0.0, 0.0),
+                            options, "seed table", lam_x=self.lam_x[k], lam_g=self.lam_g[k])
+        seed.notes["seed_table"] = f"seed table ({self.speeds[k]:.2f} m/s)"
         return seed
-
-    def _entry(self, k: int, options: GaitOptions) -> GaitSolution:
-        return GaitSolution(float(self.speeds[k]), self.z[k], self._report(), options, "seed table")
-
-    @staticmethod
-    def _report() -> SolverReport:
-        return SolverReport("seed table", "stored", True, 0, 0.0, 0.0)
 
     def save(self, path: Path) -> Path:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = {"format": FORMAT, "model_sha256": self.model_sha256, "options_sha256": self.options_sha256,
-                "regenerate": "bipgait seeds --out DIR"}
+                "start_speed": self.start_speed, "regenerate": "bipgait seeds --out DIR"}
         tmp = path.with_name(path.name + ".tmp.npz")
         np.savez_compressed(tmp, meta=np.array(json.dumps(meta)), speeds=self.speeds, z=self.z,
                             lam_x=self.lam_x, lam_g=self.lam_g, J=self.J)
@@ -118,7 +107,8 @@ class SeedTable:
                 if meta.get("format") != FORMAT:
                     raise SeedTableError(f"{path}: not a {FORMAT} file")
                 table = cls(*(np.array(data[k], dtype=float) for k in ("speeds", "z", "lam_x", "lam_g", "J")),
-                            model_sha256=meta["model_sha256"], options_sha256=meta["options_sha256"])
+                            model_sha256=meta["model_sha256"], options_sha256=meta["options_sha256"],
+                            start_speed=float(meta["start_speed"]))
         except SeedTableError:
             raise
         except (OSError, ValueError, KeyError) as exc:
@@ -155,7 +145,7 @@ def find_seed_table(model_sha256: str, options: GaitOptions, nlp: GaitNLP,
                    f"{table.speeds[0]:.2f}-{table.speeds[-1]:.2f} m/s")
 
 
-def build_seed_table(solver, speeds: list[float], start_speed: float = SEED_START_SPEED,
+def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8,
                      log=print) -> tuple[SeedTable, list[str]]:
     """Sweep ``speeds`` as ``bipgait atlas`` does; the verified optima make the table.
 
@@ -173,5 +163,6 @@ def build_seed_table(solver, speeds: list[float], start_speed: float = SEED_STAR
         speeds=np.array([s.speed for s in sols]), z=np.array([s.z for s in sols]),
         lam_x=np.array([s.lam_x for s in sols]), lam_g=np.array([s.lam_g for s in sols]),
         J=np.array([e.result.cycle.figures["J"] for e in done]),
-        model_sha256=solver.robot.source_sha256, options_sha256=options_sha256(solver.options))
+        model_sha256=solver.robot.source_sha256, options_sha256=options_sha256(solver.options),
+        start_speed=float(start_speed))
     return table, failures

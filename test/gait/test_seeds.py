@@ -57,10 +57,13 @@ def test_first_gait_from_the_table_equals_the_cold_optimum(solver, table, solved
     assert result.cycle.figures["J"] == pytest.approx(cold_j, rel=1e-6)
 
 
-def test_between_table_speeds_the_neighbours_start_a_warm_solve(solver, table):
+def test_between_table_speeds_a_neighbour_starts_a_warm_solve(solver, table):
+    """From the neighbour the generating sweep came from (it started at 0.8 m/s)."""
+    assert table.start_speed == pytest.approx(0.8)
+    assert table.warm_start(solver.options, 0.45).notes["seed_table"] == "seed table (0.50 m/s)"
     result = solve_and_verify(solver, 1.25, seeds=table, retry_cold=False)
     assert result.cycle.verification["passed"]
-    assert result.solution.initial_guess == "seed table (1.20/1.30 m/s)"
+    assert result.solution.initial_guess == "seed table (1.20 m/s)"
     assert 0 < result.solution.report.iterations < 50
     j_lo, j_hi = table.J[np.searchsorted(table.speeds, 1.2)], table.J[np.searchsorted(table.speeds, 1.3)]
     assert j_lo < result.cycle.figures["J"] < j_hi  # J grows with speed here (the atlas)
@@ -82,7 +85,8 @@ def test_a_damaged_table_is_ignored_with_its_reason(solver, table, tmp_path):
     found, note = find_seed_table(solver.robot.source_sha256, solver.options, solver.nlp, tmp_path)
     assert found is None and "not a readable seed table" in note
     # a table whose contents name another robot than its file name is not used either
-    SeedTable(table.speeds, table.z, table.lam_x, table.lam_g, table.J, "0" * 64, table.options_sha256).save(path)
+    SeedTable(table.speeds, table.z, table.lam_x, table.lam_g, table.J, "0" * 64, table.options_sha256,
+              table.start_speed).save(path)
     found, note = find_seed_table(solver.robot.source_sha256, solver.options, solver.nlp, tmp_path)
     assert found is None and "another robot file" in note
 
