@@ -232,6 +232,91 @@ def run_atlas(args: argparse.Namespace) -> int:
     return EXIT_OK if feasible else EXIT_FAILED
 
 
+# --- bipgait walk ------------------------------------------------------------------
+def add_walk_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "walk",
+        help="plan a walk from rest through speed commands to rest and write its steps",
+        description="Build a walk from a plan of speed commands (STEP:SPEED, at step index k "
+        "command v m/s; 0 stops; starting from rest): a start step, cycles, transition steps "
+        "(chained through intermediate speeds where needed) and a stop step, each an optimal "
+        "verified step. Writes steps/step_NNN/ (gait.json, samples.csv as bipgait solve), "
+        "walk.json, walk.png and one rosbag2 MCAP bag of the whole walk. Exit 0 when every "
+        "step and junction is verified.")
+    p.add_argument("--plan", required=True, help='e.g. "0:0.4,3:0.8,6:1.3,9:0.4,12:0"')
+    p.add_argument("--out", required=True, help="output directory (created if needed)")
+    add_model_arguments(p)
+    p.add_argument("--max-speed-change", type=float, default=0.4,
+                   help="largest speed change one transition step is asked to make; larger "
+                   "changes are chained (default 0.4 m/s)")
+    p.add_argument("--rate", type=float, default=200.0, help="bag stream rate, Hz (default 200)")
+    p.set_defaults(handler=run_walk)
+    return p
+
+
+def run_walk(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from bipgait_ros.export.bag import write_gait_bag
+    from bipgait_ros.export.files import atomic_write_text, write_gait_json, write_samples_csv
+    from bipgait_ros.export.plots import write_walk_plot
+    from bipgait_ros.export.ros_convention import ros_period_from_walk
+    from bipgait_ros.gait.nlp import GaitOptions
+    from bipgait_ros.gait.pipeline import GaitFailure
+    from bipgait_ros.gait.steps import StepSolvers
+    from bipgait_ros.gait.walk import WalkError, WalkPlanner, parse_plan, plan_walk
+    from bipgait_ros.model.robot import load_robot
+    from bipgait_ros.service.settings import ServiceSettings, packaged_robot_file
+
+    def log(message: str) -> None:
+        print(f"bipgait walk: {message}", file=sys.stderr)
+
+    defaults = ServiceSettings()
+    try:
+        plan = parse_plan(args.plan)
+        planner_speeds = (defaults.min_speed, defaults.max_speed)
+        if not args.max_speed_change > 0:
+            raise ValueError("--max-speed-change must be positive")
+    except ValueError as exc:
+        log(str(exc))
+        return EXIT_USAGE
+    robot = load_robot(args.robot or packaged_robot_file())
+    solvers = StepSolvers(robot, GaitOptions(knots_ds=args.knots_ds, knots_ss=args.knots_ss))
+    planner = WalkPlanner(solvers, *planner_speeds, max_speed_change=args.max_speed_change, log=log)
+    try:
+        walk = plan_walk(planner, plan)
+    except ValueError as exc:  # a command out of range, or a step that does not continue the walk
+        log(str(exc))
+        return EXIT_FAILED if isinstance(exc, WalkError) else EXIT_USAGE
+    except GaitFailure as exc:
+        log(f"{exc.reason.replace('_', ' ')}: {exc}")
+        return EXIT_FOR_FAILURE.get(exc.reason, EXIT_FAILED)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for k, step in enumerate(walk.steps):
+        folder = out / "steps" / f"step_{k:03d}"
+        folder.mkdir(parents=True, exist_ok=True)
+        step.solution.notes.update({"kind": step.kind, "from_speed": step.from_speed, "to_speed": step.to_speed})
+        write_gait_json(folder / "gait.json", step, step.solution)
+        write_samples_csv(folder / "samples.csv", step)
+    check = walk.verify()
+    rows = walk.summary()
+    period = ros_period_from_walk(walk.steps, walk.x_offsets)
+    bag = write_gait_bag(period, out, "walk_bag", rate_hz=args.rate, start_time_ns=0, loop=False,
+                         custom_data={"bipgait.walk_plan": args.plan, "bipgait.walk_steps": str(len(walk.steps))})
+    write_walk_plot(rows, period, out)
+    atomic_write_text(out / "walk.json", json.dumps({
+        "plan": [{"step": k, "speed": v} for k, v in plan], "verification": check, "duration_s": walk.duration,
+        "distance_m": float(walk.x_offsets[-1] + walk.steps[-1].step_length), "bag": str(bag),
+        "model_sha256": robot.source_sha256, "options": solvers.options.as_dict(), "steps": rows,
+    }, indent=2) + "\n")
+    kinds = " ".join(s.kind[0].upper() for s in walk.steps)
+    log(f"{len(walk.steps)} steps ({kinds}), {walk.duration:.2f} s; "
+        f"{'verified' if check['passed'] else 'NOT verified: ' + '; '.join(check['failures'])}; wrote {out}")
+    return EXIT_OK if check["passed"] else EXIT_FOR_FAILURE["verification_failed"]
+
+
 # --- bipgait replay ----------------------------------------------------------------
 def add_replay_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
@@ -270,6 +355,7 @@ def run_replay(args: argparse.Namespace) -> int:
 SUBCOMMANDS = [
     add_solve_parser,
     add_atlas_parser,
+    add_walk_parser,
     add_request_parser,
     add_replay_parser,
 ]

@@ -345,6 +345,7 @@ def write_gait_bag(
     custom_data: dict | None = None,
     compress: bool = False,
     trajectory: RosPeriod | None = None,
+    loop: bool = True,
 ) -> Path:
     """Record ``n_periods`` periods of the gait, streamed at ``rate_hz``, as a rosbag2 bag
     ``<parent_dir>/<name>`` and return its path.
@@ -357,6 +358,8 @@ def write_gait_bag(
     default). ``trajectory``: the period the one ``trajectory`` message carries, one
     point per sample (default ``period`` itself; the server passes
     :func:`ros_convention.trajectory_period`, the same as its answers' trajectory).
+    ``loop=False`` for a walk (:func:`ros_convention.ros_period_from_walk`): one pass,
+    both ends included, no repetition.
     Raises ValueError for a bad name or arguments, FileExistsError when the
     bag exists already; leaves nothing behind on failure.
     """
@@ -373,8 +376,8 @@ def write_gait_bag(
     if start_time_ns < 0:
         raise ValueError("start_time_ns must be >= 0")
 
-    times = stream_times(period, rate_hz, n_periods)
-    stream = sample(period, times, loop=True)
+    times = stream_times(period, rate_hz, n_periods, include_end=not loop)
+    stream = sample(period, times, loop=loop)
     stamps = [start_time_ns + int(round(float(t) * 1e9)) for t in times]
 
     topics = [

@@ -54,7 +54,11 @@ def obstacle_height(x, l_s, sole_length, apex, l_rear=None):
     radius = (chord * chord / 4.0 + apex * apex) / (2.0 * apex)
     middle = 0.5 * (x_start + l_s)
     centre_y = apex - radius
-    return ca.fmax(0.0, centre_y + ca.sqrt(ca.fmax(radius * radius - (x - middle) ** 2, 0.0)))
+    # A chord shorter than twice the apex (start and stop steps) puts the circle's centre
+    # above the ground: the height is the arc's only between its end points. The floor
+    # under the square root keeps its derivative finite where it is not used.
+    arc = centre_y + ca.sqrt(ca.fmax(radius * radius - (x - middle) ** 2, 1e-12))
+    return ca.if_else((x - x_start) * (l_s - x) > 0.0, ca.fmax(0.0, arc), 0.0)
 
 
 def _time_derivatives(q_expr, coords, rates, accels):

@@ -1,0 +1,134 @@
+"""Walks (issue 10): transition steps between cycles, junction continuity, refusals.
+
+One session fixture solves the cycles at 0.4 and 0.5 m/s and the transition between
+them (a few tens of seconds); the tests read those results.
+"""
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, STOP_STEP, GaitNLP
+from bipgait_ros.gait.pipeline import solve_and_verify
+from bipgait_ros.gait.steps import BoundaryState, Step, StepSolvers, solve_transition
+from bipgait_ros.gait.transitions import SWAP
+from bipgait_ros.gait.verify import TOLERANCES
+from bipgait_ros.gait.walk import JUNCTION_FAMILIES, Walk, WalkError, WalkPlanner, junction_mismatch, parse_plan
+from bipgait_ros.model.dynamics import BipedDynamics
+from bipgait_ros.model.robot import load_robot
+
+
+@pytest.fixture(scope="module")
+def solved():
+    robot = load_robot()
+    solvers = StepSolvers(robot)
+    a = solve_and_verify(solvers.cycle, 0.4)
+    b = solve_and_verify(solvers.cycle, 0.5, warm_start=a.solution)
+    return solvers, a, b, solve_transition(solvers, a, b)
+
+
+def test_step_kinds_share_the_cycle_layout_and_differ_only_at_their_ends():
+    robot = load_robot()
+    cycle, bounded, stop = (GaitNLP(robot, kind=k) for k in (CYCLE_STEP, BOUNDED_STEP, STOP_STEP))
+    assert cycle.slices["x_b"] == slice(2, 16) and cycle.n_p == 1  # FORMULATION 2 unchanged
+    assert bounded.phase_keys == ("double_support", "single_support")
+    assert stop.phase_keys == ("double_support", "single_support", "double_support_2")
+    for nlp in (cycle, bounded, stop):  # every kind carries every path-constraint family
+        for family in ("unilaterality", "friction", "torque", "joint_bounds", "obstacle", "foot_ground",
+                       "acceleration_continuity", "switch_forces"):
+            assert np.any(nlp.g_family == family), (nlp.kind.name, family)
+    # the given ends replace the periodic junction: 5 DS + 6 SS accelerations, no heel force at (i)
+    assert (bounded.g_family == "acceleration_continuity").sum() == 7 + 5 + 6
+    assert (bounded.g_family == "switch_forces").sum() == 2
+    assert (cycle.g_family == "switch_forces").sum() == 4
+
+
+def test_transition_is_verified_and_has_the_next_gaits_step_length(solved):
+    _, a, b, tr = solved
+    assert tr.kind == "transition" and tr.verification["passed"], tr.verification["failures"]
+    assert tr.step_length == pytest.approx(b.cycle.step_length, abs=1e-12)
+    assert tr.entry.l_rear == pytest.approx(a.cycle.step_length, abs=1e-12)
+    # its own durations are free: the mean speed lies between the two gaits' (or near)
+    assert 0.3 < tr.figures["speed"] < 0.6
+
+
+def test_walk_of_cycle_transition_cycle_is_continuous_at_every_junction(solved):
+    _, a, b, tr = solved
+    walk = Walk()
+    walk.extend([Step.from_cycle(a), Step.from_cycle(a), tr, Step.from_cycle(b)])
+    check = walk.verify()
+    assert check["passed"], check["failures"]
+    for mismatch in walk.junctions:
+        for family in JUNCTION_FAMILIES:
+            assert mismatch[family] <= TOLERANCES[family][0]
+    # the walk's odometry advances by each step's own length
+    assert walk.x_offsets[-1] == pytest.approx(2 * a.cycle.step_length + tr.step_length)
+
+
+def test_a_gait_change_without_a_transition_is_refused_and_leaves_the_walk_unchanged(solved):
+    _, a, b, tr = solved
+    walk = Walk()
+    walk.append(Step.from_cycle(a))
+    with pytest.raises(WalkError, match="does not continue"):
+        walk.extend([tr, Step.from_cycle(a)])  # after the transition comes gait B, not A
+    assert len(walk.steps) == 1 and not walk.junctions
+    with pytest.raises(WalkError, match="does not continue"):
+        walk.append(Step.from_cycle(b))
+    with pytest.raises(WalkError, match="begins with"):
+        Walk().append(tr)
+
+
+def test_transition_samples_obey_the_equations_of_motion(solved):
+    """Eq. (12) at the 1 kHz samples with the written torques and forces, as for cycles."""
+    tr = solved[3]
+    dyn = BipedDynamics(load_robot())
+    kin = dyn.kin
+    q_s = ca.SX.sym("q", 9)
+    jac = ca.Function("contact_jacobians", [q_s], [ca.jacobian(p, q_s) for p in (
+        kin.heel(q_s, 1), kin.toe(q_s, 1), kin.heel(q_s, 2), kin.toe(q_s, 2))])
+    worst = 0.0
+    for k in range(0, len(tr.t), 5):
+        q, dq, ddq, u, f = tr.q[k], tr.dq[k], tr.ddq[k], tr.u[k], tr.forces[k]
+        b = np.array(dyn.bias(q, dq, ddq)).ravel()
+        j_h1, j_t1, j_h2, j_t2 = (np.array(j) for j in jac(q))
+        generalised = dyn.D @ u + j_h1.T @ f[0:2] + j_t1.T @ f[2:4] + j_h2.T @ f[4:6] + j_t2.T @ f[6:8]
+        worst = max(worst, np.abs(b - generalised).max() / (1.0 + np.abs(b).max()))
+    assert worst < 1e-5
+    dt = np.diff(tr.t).mean()
+    inner = np.flatnonzero(tr.phase == 1)[5:-5]
+    for pos, vel in ((tr.q, tr.dq), (tr.dq, tr.ddq)):
+        numeric = np.gradient(pos, dt, axis=0)[inner]
+        assert np.allclose(numeric, vel[inner], atol=0.01 * np.abs(vel[inner]).max())
+
+
+def test_boundary_state_after_a_step_is_the_next_frame():
+    class Samples:
+        q = np.arange(18.0).reshape(2, 9)
+        dq = ddq = q
+        u = np.arange(12.0).reshape(2, 6)
+        forces = np.arange(16.0).reshape(2, 8)
+    state = BoundaryState.after(Samples, 0.5)
+    assert state.q[0] == pytest.approx(9.0 - 0.5) and list(state.q[3:6]) == list(Samples.q[1][[6, 7, 8]])
+    assert list(state.dq) == list(Samples.q[1][list(SWAP)]) and state.l_rear == 0.5
+    assert list(state.u) == [9.0, 10.0, 11.0, 6.0, 7.0, 8.0]
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("0:0.4,3:0.8", "ends with a stop"),
+    ("0:0,3:0.8,5:0", "from rest"),
+    ("1:0.4,3:0", "starts at step 0"),
+    ("0:0.4,3:0.8,2:0", "increase"),
+    ("0:fast,3:0", "STEP:SPEED"),
+])
+def test_bad_plans_are_refused_with_what_is_valid(spec, message):
+    with pytest.raises(ValueError, match=message):
+        parse_plan(spec)
+
+
+def test_speed_commands_are_checked(solved):
+    planner = WalkPlanner(solved[0], min_speed=0.2, max_speed=1.6)
+    assert planner.check_speed(0.0) == 0.0 and planner.check_speed(0.43) == 0.4
+    for bad in (math.nan, math.inf, 2.0, 0.1, -0.4):
+        with pytest.raises(ValueError, match="m/s"):
+            planner.check_speed(bad)
