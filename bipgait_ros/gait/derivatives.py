@@ -2,8 +2,10 @@
 
 The constraints g and the criterion f of :class:`~bipgait_ros.gait.nlp.GaitNLP` are
 linear in the instants' outputs O_i = instant(a_i) for a given z
-(``GaitNLP.assemble``), and each instant's argument a_i = (its spline values, T, l_s)
-is linear in z: vec(a) = S(V) z. With E = dg/dO and e = df/dO (constant matrices),
+(``GaitNLP.assemble``), and each instant's argument a_i = (its spline values, T, the
+step lengths) is affine in z: vec(a) = S(p) z + b(p), with p the NLP parameter (a
+cycle's speed, whose l_s = V T puts it in S; a bounded step's boundary, whose given step
+lengths are b). With E = dg/dO and e = df/dO (constant matrices),
 J_i = d instant / da at a_i and mu = E^T lam_g + lam_f e^T the instants' multipliers:
 
     grad f  = df/dz + S^T blkdiag(J_i)^T e^T

@@ -14,6 +14,11 @@ choice of splined coordinates (``phases.py``).
 
 The whole problem is one CasADi SX graph, so IPOPT gets exact first and second
 derivatives.
+
+A step is a sequence of phase models (:class:`StepKind`): the periodic cycle above, or
+a step whose boundary states are given (transition and start steps, and the stop step
+that ends in a rest stance; docs/WALKING.md). Every kind shares the splines, the
+instants, the path constraints and the criterion; only the junctions differ.
 """
 from __future__ import annotations
 

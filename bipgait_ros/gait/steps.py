@@ -35,10 +35,12 @@ import numpy as np
 
 from bipgait_ros.gait.cycle import GaitCycle
 from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, STOP_STEP, GaitNLP, GaitOptions, boundary_parameters
+from bipgait_ros.gait.phases import Phases
 from bipgait_ros.gait.pipeline import INFEASIBLE_STATUSES, GaitFailure, GaitResult
 from bipgait_ros.gait.solve import GaitSolution, GaitSolver
 from bipgait_ros.gait.transitions import SWAP, X_M, heel_strike_posture, next_step_frame, toe_off_posture
 from bipgait_ros.gait.verify import FORCE_SWAP, U_SWAP, sample_step
+from bipgait_ros.model.dynamics import BipedDynamics
 from bipgait_ros.model.robot import RobotParams
 
 KINDS = ("start", "cycle", "transition", "stop")
@@ -142,12 +144,13 @@ class Step:
         return step
 
 
-def rest_stance(nlp: GaitNLP) -> BoundaryState:
+def rest_stance(phases: Phases) -> BoundaryState:
     """The static double-support stance a walk starts from and stops in (module doc)."""
-    phases, lim, r = nlp.phases, nlp.robot.limits, nlp.robot
+    r = phases.dyn.robot
+    lim = r.limits
     x = ca.SX.sym("x", 3)  # q3, q4, q5; both feet flat (q6 = q9 = 0), side by side
     qc = ca.vertcat(x, 0.0, 0.0)
-    if nlp.options.closure == "penalty":  # all of q is splined: place it by the exact closure
+    if phases.closure == "penalty":  # all of q is splined: place it by the exact closure
         qc = phases.ds_configuration(qc, 0.0)
     zero = ca.DM.zeros(qc.numel())
     q, _, _, u, forces, joints, _ = phases.double_support(qc, zero, zero, 0.0)
@@ -156,7 +159,7 @@ def rest_stance(nlp: GaitNLP) -> BoundaryState:
     lo = np.concatenate([np.array(lim.joint_bounds[0]), np.full(4, 0.05 * r.weight)])
     hi = np.concatenate([np.array(lim.joint_bounds[1]), np.full(4, np.inf)])
     hi[[1, 4]] = -REST_KNEE_FLEXION
-    solver = ca.nlpsol("rest", "ipopt", {"x": x, "f": ca.dot(u, ca.mtimes(ca.DM(nlp.dyn.W), u)) / r.weight**2, "g": g},
+    solver = ca.nlpsol("rest", "ipopt", {"x": x, "f": ca.dot(u, ca.mtimes(ca.DM(phases.dyn.W), u)) / r.weight**2, "g": g},
                        {"ipopt": {"print_level": 0, "sb": "yes"}, "print_time": False})
     sol = solver(x0=[np.pi / 2, -np.pi / 2 - 0.15, -np.pi / 2 - 0.45], lbg=lo, ubg=hi)
     if not solver.stats()["success"]:
@@ -187,7 +190,7 @@ class StepSolvers:
 
     def rest(self) -> BoundaryState:
         if self._rest is None:
-            self._rest = rest_stance(self.cycle.nlp)
+            self._rest = rest_stance(Phases(BipedDynamics(self.robot), self.options.force_split, self.options.closure))
         return self._rest
 
 

@@ -11,7 +11,8 @@ import pytest
 
 from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, STOP_STEP, GaitNLP
 from bipgait_ros.gait.pipeline import solve_and_verify
-from bipgait_ros.gait.steps import BoundaryState, Step, StepSolvers, solve_transition
+from bipgait_ros.gait.phases import Phases
+from bipgait_ros.gait.steps import BoundaryState, Step, StepSolvers, rest_stance, solve_transition
 from bipgait_ros.gait.transitions import SWAP
 from bipgait_ros.gait.verify import TOLERANCES
 from bipgait_ros.gait.walk import JUNCTION_FAMILIES, Walk, WalkError, WalkPlanner, junction_mismatch, parse_plan
@@ -132,3 +133,25 @@ def test_speed_commands_are_checked(solved):
     for bad in (math.nan, math.inf, 2.0, 0.1, -0.4):
         with pytest.raises(ValueError, match="m/s"):
             planner.check_speed(bad)
+
+
+def test_rest_stance_is_static_with_both_feet_flat_side_by_side():
+    robot = load_robot()
+    dyn = BipedDynamics(robot)
+    rest = rest_stance(Phases(dyn))
+    kin = dyn.kin
+    assert rest.l_rear == 0.0 and not rest.dq.any() and not rest.ddq.any()
+    assert rest.q[5] == 0.0 and rest.q[8] == 0.0  # both feet flat
+    heel1, toe2 = (np.array(ca.DM(p)).ravel() for p in (kin.heel(rest.q, 1), kin.toe(rest.q, 2)))
+    assert np.allclose(heel1, [0.0, 0.0], atol=1e-12)
+    assert np.allclose(toe2, [robot.foot_geometry.sole_length, 0.0], atol=1e-9)  # side by side
+    # static equilibrium of eq. (12) with the stance's torques and forces
+    q_s = ca.SX.sym("q", 9)
+    j_h1 = np.array(ca.Function("j", [q_s], [ca.jacobian(kin.heel(q_s, 1), q_s)])(rest.q))
+    j_t2 = np.array(ca.Function("j", [q_s], [ca.jacobian(kin.toe(q_s, 2), q_s)])(rest.q))
+    b = np.array(dyn.bias(rest.q, rest.dq, rest.ddq)).ravel()
+    generalised = dyn.D @ rest.u + j_h1.T @ rest.forces[0:2] + j_t2.T @ rest.forces[6:8]
+    assert np.abs(b - generalised).max() < 1e-6 * (1.0 + np.abs(b).max())
+    assert rest.forces[1] > 0.05 * robot.weight * 0.99 and rest.forces[7] > 0.05 * robot.weight * 0.99
+    knees = (rest.q[4] - rest.q[3], rest.q[7] - rest.q[6])
+    assert max(knees) <= -0.2 + 1e-6
