@@ -5,10 +5,22 @@ import time
 
 import rclpy
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from bipgait_interfaces.srv import GetGait
 
 DEFAULT_SERVICE = "/bipgait/get_gait"
+
+SERVICE_QUEUE_DEPTH = 1000
+SERVICE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SERVICE_QUEUE_DEPTH,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+"""QoS of the node's services (``~/get_gait``, ``~/start_stream``, ``~/stop_stream``, the
+``~/compute_gait`` action's goal, result and cancel services) and of this client: rclpy's
+service default (reliable, volatile) with a queue of 1000 requests instead of 10. DDS
+keeps that many unread requests on the node's side (and responses on a client's), so a
+burst of requests from many clients (or many from one) is never overwritten before the
+executor takes it; with the default 10, the 11th unread request of a burst was lost."""
 
 
 class NoAnswer(RuntimeError):
@@ -33,7 +45,7 @@ def request_gait(
         rclpy.init(args=args)
     node = Node("bipgait_request")
     try:
-        client = node.create_client(GetGait, service)
+        client = node.create_client(GetGait, service, qos_profile=SERVICE_QOS)
         deadline = time.monotonic() + timeout
         if not client.wait_for_service(timeout_sec=timeout):
             raise NoAnswer(

@@ -21,6 +21,7 @@ import threading
 import time
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
@@ -28,18 +29,21 @@ from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.task import Future as RosFuture
 from std_srvs.srv import Trigger
 
 from bipgait_interfaces.action import ComputeGait
 from bipgait_interfaces.srv import GetGait
 from bipgait_ros.ros.messages import fill_get_gait_response, trajectory_message
-from bipgait_ros.ros.streamer import GaitStreamer
+from bipgait_ros.ros.client import SERVICE_QOS
+from bipgait_ros.ros.streamer import GaitStreamer, StreamGait
 from bipgait_ros.service import InvalidSettings, ServiceSettings
 from bipgait_ros.service.gait_service import GaitService
 
 NODE_NAME = "bipgait"
-EXECUTOR_THREADS = 24
-"""Executor threads: each request waiting for a solve holds one (cached answers don't)."""
+EXECUTOR_THREADS = 8
+"""Executor threads. No callback waits for a solve (they await it, see GaitNode._until),
+so these only serialise answers concurrently."""
 FEEDBACK_PERIOD_S = 0.5
 
 PARAMETER_HELP = {
@@ -58,16 +62,9 @@ PARAMETER_HELP = {
     "prewarm_speeds": "speeds solved in the background at start-up, m/s",
     "stream_on_success": "start streaming a gait as soon as a request served it",
     "bag_periods": "gait periods recorded in each bag",
+    "max_queued_solves": "new speeds solved or waiting for a solver at once; more are "
+                         "refused (busy) until one finishes; cached gaits are always served",
 }
-
-class _GoalCancel:
-    """``is_set()`` of a goal's cancel request, for GaitService.get_gait(cancel=...)."""
-
-    def __init__(self, goal_handle):
-        self.goal_handle = goal_handle
-
-    def is_set(self) -> bool:
-        return bool(self.goal_handle.is_cancel_requested)
 
 
 class GaitNode(Node):
@@ -92,19 +89,20 @@ class GaitNode(Node):
         self._trajectories: dict[int, object] = {}
         self._traj_lock = threading.Lock()
         self.streamer = GaitStreamer(self, self.settings.stream_rate_hz)
-        self._streaming_key = None
-        self._last_served = None
         self.get_gait_srv = self.create_service(GetGait, "~/get_gait", self._on_get_gait,
-                                                callback_group=group)
+                                                qos_profile=SERVICE_QOS, callback_group=group)
         self.start_stream_srv = self.create_service(Trigger, "~/start_stream",
-                                                    self._on_start_stream, callback_group=group)
+                                                    self._on_start_stream, qos_profile=SERVICE_QOS,
+                                                    callback_group=group)
         self.stop_stream_srv = self.create_service(Trigger, "~/stop_stream",
-                                                   self._on_stop_stream, callback_group=group)
+                                                   self._on_stop_stream, qos_profile=SERVICE_QOS,
+                                                   callback_group=group)
         self.action_server = ActionServer(
             self, ComputeGait, "~/compute_gait", execute_callback=self._execute_compute_gait,
             goal_callback=lambda goal: GoalResponse.ACCEPT,
             cancel_callback=lambda goal_handle: CancelResponse.ACCEPT,
-            callback_group=group)
+            goal_service_qos_profile=SERVICE_QOS, result_service_qos_profile=SERVICE_QOS,
+            cancel_service_qos_profile=SERVICE_QOS, callback_group=group)
         self.service.start_prewarm()
         service = self.resolve_service_name(self.get_gait_srv.srv_name)
         self.get_logger().info(
@@ -134,6 +132,8 @@ class GaitNode(Node):
                 self.service.update_settings(settings)
         except (InvalidSettings, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        if hasattr(self, "streamer") and settings.stream_rate_hz != self.settings.stream_rate_hz:
+            self.streamer.set_rate(settings.stream_rate_hz)
         self.settings = settings
         return SetParametersResult(successful=True)
 
@@ -168,16 +168,40 @@ class GaitNode(Node):
         if not answer.success:
             return None
         traj = self._trajectory_of(answer)
-        self._last_served = (answer.key, answer.period, traj)
-        if self.settings.stream_on_success and (
-                self._streaming_key != answer.key or not self.streamer.streaming):
-            self._streaming_key = answer.key
-            self.streamer.play(answer.period, traj, rate_hz=self.settings.stream_rate_hz)
+        settings = self.settings
+        gait = StreamGait((answer.key, settings.trajectory_rate_hz), answer.period, traj)
+        self.streamer.offer(gait, stream=settings.stream_on_success)
         return traj
 
-    def _on_get_gait(self, request, response):
+    def _until(self, future, timeout_s: float | None = None) -> RosFuture:
+        """An rclpy future done when the concurrent ``future`` is (or ``timeout_s`` has
+        passed): awaiting it hands the executor thread back until then. The executor
+        is woken on completion, so the awaiting callback resumes at once."""
+        ros_future = RosFuture()
+        lock = threading.Lock()
+
+        def complete(_=None):
+            with lock:
+                if ros_future.done():
+                    return
+                ros_future.set_result(None)
+            executor = self.executor
+            if executor is not None:
+                executor.wake()
+
+        future.add_done_callback(complete)
+        if timeout_s is not None and not future.done():
+            timer = threading.Timer(timeout_s, complete)
+            timer.daemon = True
+            timer.start()
+        return ros_future
+
+    async def _on_get_gait(self, request, response):
         try:
-            answer = self.service.get_gait(request.speed, request.recompute)
+            req = self.service.request(request.speed, request.recompute)
+            if not req.future.done():
+                await self._until(req.future)
+            answer = req.future.result()
             traj = self._served(answer)
         except Exception as exc:  # keep serving whatever a request does
             self.get_logger().error(f"get_gait at speed {request.speed}: {exc!r}")
@@ -188,38 +212,33 @@ class GaitNode(Node):
             f"get_gait speed={request.speed} -> success={answer.success}: {answer.message}")
         return fill_get_gait_response(answer, response, traj)
 
-    def _execute_compute_gait(self, goal_handle):
+    async def _execute_compute_gait(self, goal_handle):
         request = goal_handle.request
         result = ComputeGait.Result()
         started = time.monotonic()
-        state = {"progress": None, "answer": None, "error": None}
-        done = threading.Event()
-
-        def work():
-            try:
-                state["answer"] = self.service.get_gait(
-                    request.speed, request.recompute,
-                    on_progress=lambda p: state.__setitem__("progress", p),
-                    cancel=_GoalCancel(goal_handle))
-            except Exception as exc:  # noqa: BLE001
-                state["error"] = exc
-            finally:
-                done.set()
-
-        threading.Thread(target=work, name="bipgait-goal", daemon=True).start()
-        while not done.wait(FEEDBACK_PERIOD_S):
-            p = state["progress"]
-            fb = ComputeGait.Feedback(stage="solving" if p else "queued",
-                                      elapsed_s=time.monotonic() - started)
-            if p is not None:
-                fb.iteration, fb.cost = int(p.iteration), float(p.cost)
-                fb.constraint_violation = float(p.constraint_violation)
-            goal_handle.publish_feedback(fb)
-        answer = state["answer"]
-        if state["error"] is not None or answer is None:
-            self.get_logger().error(f"compute_gait at {request.speed}: {state['error']!r}")
+        progress = [None]
+        try:
+            req = self.service.request(request.speed, request.recompute,
+                                       on_progress=lambda p: progress.__setitem__(0, p))
+            while not req.future.done():
+                await self._until(req.future, FEEDBACK_PERIOD_S)
+                if req.future.done():
+                    break
+                if goal_handle.is_cancel_requested:
+                    req.cancel()
+                    break
+                p = progress[0]
+                fb = ComputeGait.Feedback(stage="solving" if p else "queued",
+                                          elapsed_s=time.monotonic() - started)
+                if p is not None:
+                    fb.iteration, fb.cost = int(p.iteration), float(p.cost)
+                    fb.constraint_violation = float(p.constraint_violation)
+                goal_handle.publish_feedback(fb)
+            answer = req.future.result()
+        except Exception as exc:  # noqa: BLE001 - keep serving whatever a goal does
+            self.get_logger().error(f"compute_gait at {request.speed}: {exc!r}")
             result.success = False
-            result.message = f"internal error while computing the gait: {state['error']}"
+            result.message = f"internal error while computing the gait: {exc}"
             goal_handle.abort()
             return result
         try:
@@ -240,16 +259,14 @@ class GaitNode(Node):
 
     # ----------------------------------------------------------------- streaming
     def _on_start_stream(self, request, response):
-        if self._last_served is None:
+        gait = self.streamer.start()
+        if gait is None:
             response.success = False
             response.message = "no gait served yet: request one with ~/get_gait or ~/compute_gait"
             return response
-        key, period, traj = self._last_served
-        self._streaming_key = key
-        self.streamer.play(period, traj, rate_hz=self.settings.stream_rate_hz)
         response.success = True
-        response.message = (f"streaming the gait at {key.speed:.3f} m/s at "
-                            f"{self.settings.stream_rate_hz:g} Hz")
+        response.message = (f"streaming the gait at {gait.key[0].speed:.3f} m/s at "
+                            f"{self.streamer.rate_hz:g} Hz")
         return response
 
     def _on_stop_stream(self, request, response):
@@ -259,7 +276,7 @@ class GaitNode(Node):
         return response
 
     def destroy_node(self):
-        self.streamer.stop()
+        self.streamer.close()
         self.service.close()
         return super().destroy_node()
 
@@ -277,7 +294,12 @@ def main(args=None) -> int:
             return 2
         executor.add_node(node)
         while rclpy.ok():
-            executor.spin_once(timeout_sec=0.2)
+            try:
+                executor.spin_once(timeout_sec=0.2)
+            except RCLError:
+                if rclpy.ok():
+                    raise
+                break  # SIGINT/SIGTERM shut the context down while a wait set was made
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

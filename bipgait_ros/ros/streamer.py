@@ -1,9 +1,10 @@
 """Streams a gait period as time-indexed references: joint states, foot wrenches, base
 odometry (looping, base advancing), and latches the whole period as a JointTrajectory.
 
-A sleep-to-deadline loop in its own thread (STACK.md: an rclpy timer at 1 kHz reached
-only 965-997 Hz): sample k is due at ``start + k / rate`` on the monotonic clock and
-stamped ``stream start + k / rate`` (ROS clock), the same times as the bag records
+A sleep-to-deadline loop in one long-lived thread that owns all stream state (STACK.md:
+an rclpy timer at 1 kHz reached only 965-997 Hz; the callers post commands to it, see
+:class:`GaitStreamer`): sample k is due at ``start + k / rate`` on the monotonic clock
+and stamped ``stream start + k / rate`` (ROS clock), the same spacing as the bag records
 (:func:`~bipgait_ros.export.ros_convention.stream_times`). Samples are interpolated in
 batches with :func:`~bipgait_ros.export.ros_convention.sample`. The four messages are
 built ONCE per stream by the export module's builders (:class:`StreamMessages`); each
@@ -17,8 +18,10 @@ QoS as recorded in the bags (``export.bag.topic_qos``).
 from __future__ import annotations
 
 import math
+import queue
 import threading
 import time
+from concurrent.futures import Future
 
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
@@ -115,99 +118,232 @@ class StreamMessages:
         a.x, a.y, a.z, b.x, b.y, b.z = w
 
 
+class StreamGait:
+    """What a stream plays: the gait's identity (any hashable, e.g. its cache key), its
+    period and the JointTrajectory latched with it (or None)."""
+
+    __slots__ = ("key", "period", "trajectory_msg")
+
+    def __init__(self, key, period, trajectory_msg=None):
+        self.key, self.period, self.trajectory_msg = key, period, trajectory_msg
+
+
+class _Stream:
+    """One gait streamed at one rate: sample k is due at ``due0 + k / rate`` (monotonic
+    clock), stamped ``stamp0 + k / rate`` (ns, ROS clock) and taken at period time
+    ``t0 + k / rate``. Only the stream thread touches it."""
+
+    def __init__(self, gait: StreamGait, rate_hz: float, due0: float, stamp0_ns: int,
+                 t0: float = 0.0):
+        self.gait, self.rate_hz = gait, rate_hz
+        self.due0, self.stamp0_ns, self.t0 = due0, stamp0_ns, t0
+        self.msgs = StreamMessages(gait.period)
+        self.k = 0
+        self.kb = self.kb_end = 0   # the loaded batch holds samples kb .. kb_end - 1
+        self.stamps: list[int] = []
+        self.batch_n = max(1, int(round(BATCH_S * rate_hz)))
+
+    def due(self, k: int) -> float:
+        return self.due0 + k / self.rate_hz
+
+    def stamp_ns(self, k: int) -> int:
+        return self.stamp0_ns + int(round(k * 1e9 / self.rate_hz))
+
+    def time(self, k: int) -> float:
+        return self.t0 + k / self.rate_hz
+
+    def load(self) -> None:
+        """Interpolate the batch of samples from k on."""
+        self.kb, self.kb_end = self.k, self.k + self.batch_n
+        ks = np.arange(self.kb, self.kb_end)
+        self.msgs.load(rc.sample(self.gait.period, self.t0 + ks / self.rate_hz, loop=True))
+        self.stamps = [self.stamp_ns(int(k)) for k in ks]
+
+
 class GaitStreamer:
     """Publishes on ``~/joint_states``, ``~/l_foot_wrench``, ``~/r_foot_wrench``,
-    ``~/base_odom`` and (latched) ``~/trajectory`` of ``node``."""
+    ``~/base_odom`` and (latched) ``~/trajectory`` of ``node``.
+
+    One long-lived thread owns every piece of stream state (which gait, which rate, the
+    stamp and deadline clocks): :meth:`offer`, :meth:`play`, :meth:`start`,
+    :meth:`stop` and :meth:`set_rate` only post a command to it and wait for its reply,
+    so whatever the callers' concurrency there is exactly one stream, and a switch
+    happens between two ticks. Stamps only increase: a stream that replaces a running
+    one continues its tick grid (first stamp = last stamp + 1 / rate, the latched
+    trajectory published just before), and one started after a stop begins at the ROS
+    clock's now or just after the last stamp published, whichever is later.
+    """
+
+    REPLY_TIMEOUT_S = 10.0
 
     def __init__(self, node, rate_hz: float, prefix: str = "~/"):
         self.node = node
-        self.rate_hz = float(rate_hz)
         self.pubs = {s: node.create_publisher(TYPES[s], prefix + s, topic_qos_profile(s))
                      for s in TYPES}
-        self._lock = threading.Lock()
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
-        self.period = None
+        self._stream_pubs = tuple(self.pubs[s] for s in STREAM_TOPICS)
+        self._commands: queue.SimpleQueue = queue.SimpleQueue()
+        self.rate_hz = float(rate_hz)   # written by the stream thread only
+        self.key = None                 # the gait streamed now (None: not streaming)
+        self.last_stamp_ns: int | None = None
         self.published = 0
         self.skipped = 0
         self.late_max_s = 0.0
+        self._offered: StreamGait | None = None
+        self._thread = threading.Thread(target=self._run, name="bipgait-stream", daemon=True)
+        self._thread.start()
 
+    # ----------------------------------------------------------------- commands
     @property
     def streaming(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
+        return self.key is not None
 
-    def latch(self, trajectory_msg) -> None:
-        """Publish the whole period once on the transient-local ``~/trajectory``."""
-        self.pubs["trajectory"].publish(trajectory_msg)
+    def offer(self, gait: StreamGait, stream: bool = True, restart: bool = False) -> bool:
+        """Make ``gait`` the one :meth:`start` plays; with ``stream``, also stream it now
+        unless it is already streaming (``restart``: from its start even then).
+        True if the stream switched."""
+        return self._call("offer", gait, stream, restart)
 
-    def play(self, period, trajectory_msg=None, rate_hz: float | None = None) -> None:
-        """(Re)start streaming ``period`` from its start; latch its trajectory."""
-        self.stop()
-        if trajectory_msg is not None:
-            self.latch(trajectory_msg)
-        with self._lock:
-            if rate_hz is not None:
-                self.rate_hz = float(rate_hz)
-            self.period = period
-            self._stop = threading.Event()
-            self._thread = threading.Thread(target=self._run, args=(period, self.rate_hz, self._stop),
-                                            name="bipgait-stream", daemon=True)
-            self._thread.start()
+    def play(self, period, trajectory_msg=None, rate_hz: float | None = None, key=None) -> bool:
+        """Stream ``period`` from its start (at ``rate_hz`` if given), latching
+        ``trajectory_msg``."""
+        if rate_hz is not None:
+            self.set_rate(rate_hz)
+        return self.offer(StreamGait(key, period, trajectory_msg), stream=True, restart=True)
+
+    def start(self) -> StreamGait | None:
+        """(Re)start the last offered gait from its start; the gait, or None if none."""
+        return self._call("start")
 
     def stop(self) -> bool:
         """Stop streaming; True if it was streaming."""
-        with self._lock:
-            thread, self._thread = self._thread, None
-            self._stop.set()
-        if thread is not None:
-            thread.join(timeout=2.0)
-            return True
-        return False
+        return self._call("stop")
 
-    def _run(self, period, rate_hz: float, stop: threading.Event) -> None:
-        try:
-            self._loop(period, rate_hz, stop)
-        except Exception as exc:  # noqa: BLE001 - e.g. the context shut down under us
-            if not stop.is_set() and self.node.context.ok():
-                self.node.get_logger().error(f"streaming stopped: {exc!r}")
+    def set_rate(self, rate_hz: float) -> None:
+        """Stream at ``rate_hz`` from the next tick on (the gait continues where it is)."""
+        rate_hz = float(rate_hz)
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(f"stream rate must be a positive number, got {rate_hz!r}")
+        self._call("rate", rate_hz)
 
-    def _loop(self, period, rate_hz: float, stop: threading.Event) -> None:
-        msgs = StreamMessages(period)
-        js, lw, rw, od = msgs.messages
-        js_pub, lw_pub, rw_pub, od_pub = (self.pubs[s] for s in STREAM_TOPICS)
-        batch_n = max(1, int(round(BATCH_S * rate_hz)))
+    def close(self) -> None:
+        """Stop streaming and end the thread."""
+        if self._thread.is_alive():
+            self._call("quit")
+            self._thread.join(timeout=2.0)
+
+    def _call(self, *command):
+        reply: Future = Future()
+        if not self._thread.is_alive():
+            raise RuntimeError("the stream thread has ended")
+        self._commands.put((command, reply))
+        return reply.result(timeout=self.REPLY_TIMEOUT_S)
+
+    # ----------------------------------------------------------------- the thread
+    def _run(self) -> None:
+        stream: _Stream | None = None
+        commands = self._commands
         monotonic, sleep = time.monotonic, time.sleep
+        while True:
+            if stream is None:
+                item = commands.get()
+            else:
+                item = None
+                delay = stream.due(stream.k) - monotonic()
+                if delay > 0.003:  # a long wait: wake for a command, sleep the last ms
+                    try:
+                        item = commands.get(timeout=delay - 0.002)
+                    except queue.Empty:
+                        pass
+                elif not commands.empty():
+                    item = commands.get()
+            if item is not None:
+                (name, *args), reply = item
+                try:
+                    stream, result = self._apply(stream, name, args)
+                except BaseException as exc:  # noqa: BLE001 - the caller gets it
+                    reply.set_exception(exc)
+                else:
+                    reply.set_result(result)
+                if name == "quit":
+                    return
+                continue
+            try:
+                self._tick(stream, monotonic, sleep)
+            except Exception as exc:  # noqa: BLE001 - e.g. the context shut down under us
+                if self.node.context.ok():
+                    self.node.get_logger().error(f"streaming stopped: {exc!r}")
+                stream = None
+                self.key = None
+
+    def _apply(self, stream, name, args):
+        """Carry out one command; (the stream now, the reply)."""
+        if name == "offer":
+            gait, play, restart = args
+            self._offered = gait
+            if not play or (stream is not None and not restart and stream.gait.key == gait.key
+                            and gait.key is not None):
+                return stream, False
+            return self._begin(stream, gait, 0.0), True
+        if name == "start":
+            if self._offered is None:
+                return stream, None
+            return self._begin(stream, self._offered, 0.0), self._offered
+        if name == "rate":
+            (rate_hz,) = args
+            if rate_hz == self.rate_hz:
+                return stream, None
+            self.rate_hz = rate_hz
+            if stream is None:
+                return None, None
+            # the same gait from the period time of the next tick on, at the new rate
+            return self._begin(stream, stream.gait, stream.time(stream.k), latch=False), None
+        if name in ("stop", "quit"):
+            self.key = None
+            return None, stream is not None
+        raise ValueError(f"unknown stream command {name!r}")
+
+    def _begin(self, current: _Stream | None, gait: StreamGait, t0: float,
+               latch: bool = True) -> _Stream:
+        """A stream of ``gait`` from period time ``t0`` whose first stamp follows every
+        stamp published so far."""
+        step_ns = int(round(1e9 / self.rate_hz))
+        now_ns = self.node.get_clock().now().nanoseconds
+        if current is not None and self.last_stamp_ns is not None and current.k > 0:
+            # continue the running tick grid: one tick after the last one published
+            due0 = current.due(current.k - 1) + 1.0 / self.rate_hz
+            stamp0 = self.last_stamp_ns + step_ns
+        else:
+            due0 = time.monotonic()
+            stamp0 = now_ns if self.last_stamp_ns is None else max(now_ns,
+                                                                  self.last_stamp_ns + step_ns)
+        stream = _Stream(gait, self.rate_hz, due0, stamp0, t0)
+        if latch and gait.trajectory_msg is not None:
+            self.pubs["trajectory"].publish(gait.trajectory_msg)
+        self.key = gait.key if gait.key is not None else id(gait)
         self.published = 0
         self.skipped = 0
         self.late_max_s = 0.0
-        start_ns = self.node.get_clock().now().nanoseconds
-        t0 = monotonic()
-        k = 0            # sample index: due at t0 + k / rate, stamped start + k / rate
-        kb, kb_end = 0, 0  # the loaded batch holds samples kb .. kb_end - 1
-        stamps = []
-        while not stop.is_set():
-            if k >= kb_end:
-                kb, kb_end = k, k + batch_n
-                batch = rc.sample(period, np.arange(kb, kb_end) / rate_hz, loop=True)
-                msgs.load(batch)
-                stamps = [start_ns + int(round(t * 1e9)) for t in batch.t.tolist()]
-            delay = t0 + k / rate_hz - monotonic()
-            if delay > 0.05:
-                if stop.wait(delay):
-                    return
-            elif delay > 0:
-                sleep(delay)
-            else:
-                self.late_max_s = max(self.late_max_s, -delay)
-                if -delay > MAX_LAG_S:  # skip the stale samples, resume with the one due now
-                    n = int(-delay * rate_hz)
-                    self.skipped += n
-                    k += n
-                    continue
-            msgs.set(k - kb, stamps[k - kb])
-            js_pub.publish(js)
-            lw_pub.publish(lw)
-            rw_pub.publish(rw)
-            od_pub.publish(od)
-            self.published += 1
-            k += 1
+        return stream
+
+    def _tick(self, stream: _Stream, monotonic, sleep) -> None:
+        """Publish sample ``stream.k`` at its deadline (or skip it if long overdue)."""
+        k = stream.k
+        if k >= stream.kb_end:
+            stream.load()
+        delay = stream.due(k) - monotonic()
+        if delay > 0:
+            sleep(delay)
+        else:
+            self.late_max_s = max(self.late_max_s, -delay)
+            if -delay > MAX_LAG_S:  # skip the stale samples, resume with the one due now
+                n = int(-delay * stream.rate_hz)
+                self.skipped += n
+                stream.k += n
+                return
+        i = k - stream.kb
+        stream.msgs.set(i, stream.stamps[i])
+        for pub, msg in zip(self._stream_pubs, stream.msgs.messages):
+            pub.publish(msg)
+        self.last_stamp_ns = stream.stamps[i]
+        self.published += 1
+        stream.k = k + 1

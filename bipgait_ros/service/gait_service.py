@@ -26,9 +26,12 @@ the gait is still served (from memory).
 from __future__ import annotations
 
 import logging
+import math
 import os
 import threading
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
@@ -49,6 +52,10 @@ FIGURE_FIELDS = {
 }
 
 
+IO_THREADS = 4
+"""Threads for disk loads, warm-start look-ups and cache/bag writes (GIL-bound work)."""
+
+
 @dataclass
 class CacheEntry:
     """A verified gait in memory: solution, cycle, ROS period, figures, where it is kept."""
@@ -66,18 +73,48 @@ class CacheEntry:
     trajectory: tuple | None = None  # (rate_hz, the period resampled for the JointTrajectory)
 
 
+class GaitRequest:
+    """One client's request in progress (:meth:`GaitService.request`).
+
+    ``future``: a ``concurrent.futures.Future`` of its :class:`GaitAnswer` (done at once
+    for refusals and gaits in memory); :meth:`cancel` withdraws it (the solve stops when
+    its last request is withdrawn); ``on_progress`` receives the solver's progress.
+    """
+
+    def __init__(self, service: "GaitService", speed, on_progress=None):
+        self.service = service
+        self.speed = speed
+        self.on_progress = on_progress
+        self.future: Future = Future()
+        self.flight: _Flight | None = None
+
+    def answer(self, answer: GaitAnswer) -> None:
+        if not self.future.done():
+            self.future.set_result(answer)
+
+    def cancel(self) -> None:
+        self.service._withdraw(self)
+
+
 @dataclass
 class _Flight:
-    """One solve in progress and the requests waiting for it."""
+    """One load or solve of a key in progress and the requests waiting for it.
+
+    ``solving`` False: the key is read from the disk cache (a bad file turns it into a
+    solve); True: it counts against ``max_queued_solves``."""
 
     key: cachemod.CacheKey
-    warm_from: float | None
+    solving: bool
     started: float
+
+    @property
+    def speed(self) -> float:
+        return self.key.speed
+
+    warm_from: float | None = None
     task_id: int = 0
-    waiters: int = 0
-    listeners: list = field(default_factory=list)
-    done: threading.Event = field(default_factory=threading.Event)
-    answer: GaitAnswer | None = None
+    withdrawn: bool = False
+    waiters: list = field(default_factory=list)
     last_progress: TaskProgress | None = None
 
 
@@ -127,6 +164,9 @@ class GaitService:
         # ``pool``: anything with SolverPool's submit/cancel/close (tests pass a fake).
         self._pool = pool if pool is not None else SolverPool(
             self.robot_file, self.options, self.settings.solver_workers)
+        # Disk loads, warm-start look-ups, cache and bag writes run here, never in the
+        # caller's thread: a request returns at once with a future (see request()).
+        self._io = ThreadPoolExecutor(max_workers=IO_THREADS, thread_name_prefix="bipgait-io")
         self._prewarm_thread: threading.Thread | None = None
         self._closed = False
 
@@ -164,6 +204,13 @@ class GaitService:
         self._closed = True
         if self._pool is not None:
             self._pool.close()
+        self._io.shutdown(wait=True, cancel_futures=True)
+        with self._lock:
+            flights, self._flights = list(self._flights.values()), {}
+        for flight in flights:
+            for req in flight.waiters:
+                req.answer(refusal("the service is shutting down", flight.key.speed,
+                                   reason="cancelled"))
 
     @property
     def nlp(self):
@@ -183,20 +230,117 @@ class GaitService:
                  on_progress: Callable[[TaskProgress], None] | None = None,
                  cancel: threading.Event | None = None) -> GaitAnswer:
         """The answer to one request (blocks until solved, failed or cancelled)."""
+        req = self.request(speed, recompute, on_progress)
+        while True:
+            try:
+                return req.future.result(timeout=0.05)
+            except FutureTimeout:
+                if cancel is not None and cancel.is_set():
+                    req.cancel()
+
+    def request(self, speed, recompute: bool = False,
+                on_progress: Callable[[TaskProgress], None] | None = None) -> GaitRequest:
+        """Start answering one request; returns at once (:class:`GaitRequest`).
+
+        Refusals and gaits in memory whose bag is recorded are answered before it
+        returns; a request for a key being loaded or solved joins that work; a disk
+        entry is loaded, a new speed solved, in the background. A new speed beyond
+        ``max_queued_solves`` distinct ones already solving or queued is refused
+        (reason ``busy``); cached gaits are always served.
+        """
         settings = self.settings
+        req = GaitRequest(self, speed, on_progress)
         try:
             v = check_speed(speed, settings.min_speed, settings.max_speed)
         except InvalidRequest as exc:
-            return refusal(str(exc), speed, reason="out_of_range")
+            req.answer(refusal(str(exc), speed, reason="out_of_range"))
+            return req
         key = self.key_for(v)
-        if not recompute:
-            entry = self._cached(key)
-            if entry is not None:
-                with self._lock:
-                    self.stats["cache_hits"] += 1
-                self._ensure_bag(entry, settings)
-                return self._answer(entry, settings, from_cache=True)
-        return self._solve(key, recompute, on_progress, cancel)
+        with self._lock:
+            if self._closed:
+                req.answer(refusal("the service is shutting down", v, reason="cancelled"))
+                return req
+            entry = None if recompute else self._memory.get(key.mm_per_s)
+            if entry is None:
+                flight = self._flights.get(key.mm_per_s)
+                if flight is not None:
+                    self.stats["joined"] += 1
+                    flight.waiters.append(req)
+                    req.flight = flight
+                    return req
+                solving = recompute or key.mm_per_s not in self._disk
+                if solving and self._pool is None:
+                    req.answer(refusal("this service has no solver workers", v,
+                                       reason="solver_failure"))
+                    return req
+                queued = sum(f.solving for f in self._flights.values())
+                if solving and queued >= settings.max_queued_solves:
+                    req.answer(self._busy(key, queued, settings))
+                    return req
+                flight = _Flight(key, solving, time.monotonic(), waiters=[req])
+                req.flight = flight
+                self._flights[key.mm_per_s] = flight
+            else:
+                self.stats["cache_hits"] += 1
+        if entry is not None:
+            if self._bag_ready(entry, settings):
+                req.answer(self._answer(entry, settings, from_cache=True))
+            else:
+                self._background(self._record_and_answer, req, entry, settings)
+            return req
+        self._background(self._solve if flight.solving else self._load, flight)
+        return req
+
+    def _busy(self, key, queued: int, settings: ServiceSettings) -> GaitAnswer:
+        cached = self.cached_speeds()
+        have = (f"{len(cached)} solved gaits ({fmt_speed(cached[0])} to {fmt_speed(cached[-1])} "
+                "m/s) are served at once" if cached else "no gait is solved yet")
+        return refusal(
+            f"busy: {queued} new speeds are being solved or wait for a solver "
+            f"(max_queued_solves = {settings.max_queued_solves}), so "
+            f"{fmt_speed(key.speed)} m/s is not queued; ask again when one finishes ({have})",
+            key.speed, reason="busy")
+
+    def _background(self, fn, *args) -> None:
+        """Run ``fn(*args)`` on the I/O threads (inline once they are shut down)."""
+        try:
+            self._io.submit(self._guarded, fn, *args)
+        except RuntimeError:  # shut down: finish here so no request waits forever
+            self._guarded(fn, *args)
+
+    def _guarded(self, fn, *args) -> None:
+        try:
+            fn(*args)
+        except Exception as exc:  # noqa: BLE001 - every waiter must get an answer
+            self._logger.exception("serving a request failed")
+            target = args[0]  # a _Flight or a GaitRequest
+            answer = refusal(f"internal error while serving the gait: {exc}",
+                             getattr(target, "speed", math.nan), reason="solver_failure")
+            if isinstance(target, _Flight):
+                self._land(target, answer)
+            else:
+                target.answer(answer)
+
+    def _record_and_answer(self, req: GaitRequest, entry: CacheEntry, settings) -> None:
+        self._ensure_bag(entry, settings)
+        req.answer(self._answer(entry, settings, from_cache=True))
+
+    def _withdraw(self, req: GaitRequest) -> None:
+        """A client gave up: answer it 'cancelled'; the last one stops the solve."""
+        flight = req.flight
+        stop = False
+        with self._lock:
+            if flight is not None and req in flight.waiters:
+                flight.waiters.remove(req)
+                if not flight.waiters and flight.solving:
+                    flight.withdrawn = stop = True
+                    if self._flights.get(flight.key.mm_per_s) is flight:
+                        del self._flights[flight.key.mm_per_s]  # a new request starts afresh
+        req.answer(refusal(f"cancelled: the request for {fmt_speed(req.speed)} m/s was "
+                           "cancelled before the gait was solved", req.speed, reason="cancelled"))
+        if stop and flight.task_id:
+            self._pool.cancel(flight.task_id)
+            self._log(logging.INFO, f"solve of {flight.key} cancelled by its last client")
 
     def cached_speeds(self) -> list[float]:
         with self._lock:
@@ -208,15 +352,39 @@ class GaitService:
             return self._memory.get(self.key_for(speed).mm_per_s)
 
     # ----------------------------------------------------------------- cache
-    def _cached(self, key: cachemod.CacheKey) -> CacheEntry | None:
+    def _bag_ready(self, entry: CacheEntry, settings: ServiceSettings) -> bool:
+        """Whether the entry's bag for these settings is recorded (or cannot be)."""
+        if self.bag_dir_error:
+            return True
+        name = bag_name(entry.key, settings.stream_rate_hz, settings.bag_periods,
+                        settings.trajectory_rate_hz)
+        return entry.bag_path == str(self.bag_dir / name) and os.path.isdir(entry.bag_path)
+
+    def _load(self, flight: _Flight) -> None:
+        """I/O thread: a disk entry into memory, then answer; a bad file is solved."""
+        key = flight.key
         with self._lock:
-            entry = self._memory.get(key.mm_per_s)
-            if entry is not None:
-                return entry
             path = self._disk.get(key.mm_per_s)
-        if path is None:
-            return None
-        return self._load_disk(key, path)
+        entry = self._load_disk(key, path) if path is not None else None
+        if entry is None:
+            with self._lock:
+                flight.solving = True
+            self._solve(flight)
+            return
+        settings = self.settings
+        self._ensure_bag(entry, settings)
+        with self._lock:
+            self.stats["cache_hits"] += 1
+        self._land(flight, self._answer(entry, settings, from_cache=True))
+
+    def _land(self, flight: _Flight, answer: GaitAnswer) -> None:
+        """Give every request of ``flight`` its answer; the key is free again."""
+        with self._lock:
+            if self._flights.get(flight.key.mm_per_s) is flight:
+                del self._flights[flight.key.mm_per_s]
+            waiters, flight.waiters = list(flight.waiters), []
+        for req in waiters:
+            req.answer(answer)
 
     def _load_disk(self, key: cachemod.CacheKey, path: Path) -> CacheEntry | None:
         try:
@@ -271,46 +439,27 @@ class GaitService:
                           warm_from=warm_from)
 
     # ----------------------------------------------------------------- solving
-    def _solve(self, key, recompute, on_progress, cancel) -> GaitAnswer:
-        if self._pool is None:
-            return refusal("this service has no solver workers", key.speed, reason="solver_failure")
+    def _solve(self, flight: _Flight) -> None:
+        """I/O thread: warm start from the nearest cached speed, hand the solve to a
+        worker; its outcome comes back through :meth:`_finish`."""
+        key = flight.key
+        warm = self._nearest(key, exclude_self=True)
         with self._lock:
-            flight = self._flights.get(key.mm_per_s)
-            if flight is None:
-                warm = self._nearest(key, exclude_self=True)
-                flight = _Flight(key, warm.key.speed if warm else None, time.monotonic())
-                self._flights[key.mm_per_s] = flight
-                flight.task_id, future = self._pool.submit(
-                    key.speed, warm.solution if warm else None,
-                    on_progress=lambda p, f=flight: self._progress(f, p))
-                future.add_done_callback(lambda fut, f=flight: self._finish(f, fut.result()))
-                self._log(logging.INFO, f"solving {key} "
-                          + (f"warm from {fmt_speed(warm.key.speed)} m/s" if warm else "cold"))
-            else:
-                self.stats["joined"] += 1
-            flight.waiters += 1
-            if on_progress is not None:
-                flight.listeners.append(on_progress)
-        while not flight.done.wait(0.05):
-            if cancel is not None and cancel.is_set():
-                with self._lock:
-                    flight.waiters -= 1
-                    if on_progress in flight.listeners:
-                        flight.listeners.remove(on_progress)
-                    last = flight.waiters == 0 and not flight.done.is_set()
-                if last:
-                    self._pool.cancel(flight.task_id)
-                    self._log(logging.INFO, f"solve of {key} cancelled by its last client")
-                return refusal(f"cancelled: the request for {fmt_speed(key.speed)} m/s was "
-                               "cancelled before the gait was solved", key.speed, reason="cancelled")
-        with self._lock:
-            flight.waiters -= 1
-        return flight.answer
+            if flight.withdrawn:
+                return
+            flight.warm_from = warm.key.speed if warm else None
+            flight.task_id, future = self._pool.submit(
+                key.speed, warm.solution if warm else None,
+                on_progress=lambda p, f=flight: self._progress(f, p))
+        self._log(logging.INFO, f"solving {key} "
+                  + (f"warm from {fmt_speed(warm.key.speed)} m/s" if warm else "cold"))
+        future.add_done_callback(
+            lambda fut, f=flight: self._background(self._finish, f, fut.result()))
 
     def _progress(self, flight: _Flight, p: TaskProgress) -> None:
         flight.last_progress = p
         with self._lock:
-            listeners = list(flight.listeners)
+            listeners = [r.on_progress for r in flight.waiters if r.on_progress is not None]
         for listener in listeners:
             try:
                 listener(p)
@@ -318,26 +467,18 @@ class GaitService:
                 self._logger.exception("progress listener failed")
 
     def _finish(self, flight: _Flight, outcome: TaskOutcome) -> None:
-        """Runs once per solve (pool's result thread): store, record, answer the waiters."""
+        """I/O thread, once per solve: store, record, answer the waiters."""
         key = flight.key
-        try:
-            if outcome.success:
-                answer = self._store_solved(flight, outcome.result)
-            else:
-                with self._lock:
-                    self.stats["failures"] += 1
-                label = outcome.reason.replace("_", " ")
-                self._log(logging.WARNING if outcome.reason != "cancelled" else logging.INFO,
-                          f"no gait at {key}: {outcome.reason}: {outcome.message}")
-                answer = refusal(f"{label}: {outcome.message}", key.speed, reason=outcome.reason)
-        except Exception as exc:  # noqa: BLE001 - the waiters must get an answer
-            self._logger.exception("storing the solved gait failed")
-            answer = refusal(f"internal error while storing the gait: {exc}", key.speed,
-                             reason="solver_failure")
-        flight.answer = answer
-        with self._lock:
-            self._flights.pop(key.mm_per_s, None)
-        flight.done.set()
+        if outcome.success:
+            answer = self._store_solved(flight, outcome.result)
+        else:
+            with self._lock:
+                self.stats["failures"] += 1
+            label = outcome.reason.replace("_", " ")
+            self._log(logging.WARNING if outcome.reason != "cancelled" else logging.INFO,
+                      f"no gait at {key}: {outcome.reason}: {outcome.message}")
+            answer = refusal(f"{label}: {outcome.message}", key.speed, reason=outcome.reason)
+        self._land(flight, answer)
 
     def _store_solved(self, flight: _Flight, result) -> GaitAnswer:
         key = flight.key

@@ -54,6 +54,7 @@ class ServiceSettings:
     prewarm_speeds: tuple = ()
     stream_on_success: bool = True
     bag_periods: int = 1
+    max_queued_solves: int = 16
 
     # Parameters that define the solver, files or worker processes: fixed at start-up
     # (ROS read_only); the others may change while the node runs.
@@ -81,7 +82,8 @@ class ServiceSettings:
                 f"min_speed = {self.min_speed} is above max_speed = {self.max_speed}; "
                 "min_speed must not exceed max_speed")
         for name, low in (("knots_ds", 1), ("knots_ss", 1), ("max_iter", 1),
-                          ("solver_workers", 1), ("bag_periods", 1)):
+                          ("solver_workers", 1), ("bag_periods", 1),
+                          ("max_queued_solves", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise InvalidSettings(f"{name} = {value!r} must be an integer >= {low}")

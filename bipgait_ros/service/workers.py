@@ -19,7 +19,9 @@ from __future__ import annotations
 import itertools
 import logging
 import multiprocessing as mp
+import multiprocessing.connection as mp_connection
 import os
+import pickle
 import queue
 import threading
 import time
@@ -30,6 +32,8 @@ from typing import Callable
 
 PROGRESS_INTERVAL_S = 0.2
 """Worker-side throttle of progress messages (the first and last are always sent)."""
+IDLE_CHECK_S = 1.0
+"""An idle worker checks this often that its parent is still alive."""
 
 _log = logging.getLogger("bipgait_ros.service.workers")
 
@@ -59,8 +63,26 @@ class TaskOutcome:
 
 
 # --------------------------------------------------------------------------- worker side
-def _worker_main(index: int, robot_file: str, options, tasks, results, cancel) -> None:
-    """The body of one worker process."""
+def _exit_with_parent(parent_pid: int) -> None:
+    """Die with the node: SIGKILL'ed parents leave no orphan solver behind (Linux
+    PR_SET_PDEATHSIG; elsewhere the idle loop's parent check does it)."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent_pid:
+        os._exit(0)
+
+
+def _worker_main(index: int, robot_file: str, options, tasks, conn, cancel,
+                 parent_pid: int) -> None:
+    """The body of one worker process. ``conn``: this worker's own pipe to the parent
+    (one writer, so a worker killed mid-message can only break its own pipe)."""
+    _exit_with_parent(parent_pid)
+    results = _Sender(conn)
     try:
         from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
         from bipgait_ros.gait.solve import GaitSolver
@@ -72,7 +94,12 @@ def _worker_main(index: int, robot_file: str, options, tasks, results, cancel) -
         return
     results.put((index, None, "ready", solver.setup_time_s))
     while True:
-        task = tasks.get()
+        try:
+            task = tasks.get(timeout=IDLE_CHECK_S)
+        except queue.Empty:
+            if os.getppid() != parent_pid:
+                return
+            continue
         if task is None:
             return
         task_id, speed, warm = task
@@ -96,24 +123,39 @@ def _worker_main(index: int, robot_file: str, options, tasks, results, cancel) -
                 "solver_failure", f"the solver raised {type(exc).__name__}: {exc}")))
 
 
+class _Sender:
+    """``put`` of a result tuple on the worker's pipe."""
+
+    def __init__(self, conn):
+        self.conn = conn
+
+    def put(self, item) -> None:
+        self.conn.send(item)
+
+
 # --------------------------------------------------------------------------- parent side
 class _Worker:
-    def __init__(self, index: int, ctx, robot_file: str, options):
+    """One solver process and what belongs to that process alone: its task queue, its
+    cancel event and its result pipe are made anew at each (re)start, so a worker killed
+    while holding one of their locks or mid-message cannot block its successor."""
+
+    def __init__(self, index: int, robot_file: str, options):
         self.index = index
-        self.tasks = ctx.Queue()
-        self.cancel = ctx.Event()
         self.ready = False
         self.task_id: int | None = None
         self.args = (robot_file, options)
         self.process = None
+        self.tasks = self.cancel = self.conn = None
 
-    def start(self, ctx, results) -> None:
-        self.tasks = ctx.Queue()
+    def start(self, ctx) -> None:
+        self.tasks, self.cancel = ctx.Queue(), ctx.Event()
+        self.conn, child_conn = ctx.Pipe(duplex=False)
         self.ready = False
         self.process = ctx.Process(
             target=_worker_main, name=f"bipgait-solver-{self.index}", daemon=True,
-            args=(self.index, *self.args, self.tasks, results, self.cancel))
+            args=(self.index, *self.args, self.tasks, child_conn, self.cancel, os.getpid()))
         self.process.start()
+        child_conn.close()  # the child's end: EOF here once the child is gone
 
 
 @dataclass
@@ -141,17 +183,16 @@ class SolverPool:
         for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
             os.environ.setdefault(name, "1")
         self._ctx = mp.get_context("spawn")
-        self._results = self._ctx.Queue()
         self._lock = threading.Lock()
         self._ids = itertools.count(1)
         self._queue: list[_Task] = []
         self._running: dict[int, _Task] = {}
-        self._workers = [_Worker(i, self._ctx, str(robot_file), options) for i in range(workers)]
+        self._workers = [_Worker(i, str(robot_file), options) for i in range(workers)]
         self._closed = False
         self.setup_times: list[float] = []
         self.setup_error = ""
         for w in self._workers:
-            w.start(self._ctx, self._results)
+            w.start(self._ctx)
         self._reader = threading.Thread(target=self._read_results, name="bipgait-solver-results",
                                         daemon=True)
         self._reader.start()
@@ -248,43 +289,49 @@ class SolverPool:
             task.future.set_result(outcome)
 
     def _read_results(self) -> None:
+        """Reads every worker's pipe; a pipe at EOF (or garbled) means its worker died."""
         while True:
             with self._lock:
                 if self._closed:
                     return
-            try:
-                index, task_id, kind, payload = self._results.get(timeout=0.5)
-            except queue.Empty:
-                self._check_alive()
-                continue
-            except (EOFError, OSError):
-                return
-            callback = None
-            with self._lock:
-                w = self._workers[index]
-                if kind == "ready":
-                    w.ready = True
-                    self.setup_times.append(float(payload))
-                    self._dispatch_locked()
-                elif kind == "setup_failed":
-                    self.setup_error = str(payload)
-                    _log.error("solver worker %d could not build its solver:\n%s", index, payload)
-                    self._fail_all_locked(f"the solver could not be built: {payload.strip().splitlines()[-1]}")
-                elif kind == "progress":
-                    task = self._running.get(task_id)
-                    callback = task.on_progress if task is not None else None
-                elif w.task_id == task_id:
-                    if kind == "done":
-                        outcome = TaskOutcome(result=payload)
-                    else:
-                        outcome = TaskOutcome(reason=payload[0], message=payload[1])
-                    self._finish_locked(w, outcome)
-                    self._dispatch_locked()
-            if callback is not None:
+                conns = {w.conn: (w, w.process) for w in self._workers if w.conn is not None}
+            for conn in mp_connection.wait(list(conns), timeout=0.5):
+                w, process = conns[conn]
                 try:
-                    callback(payload)
-                except Exception:  # noqa: BLE001 - a listener must not stop the reader
-                    _log.exception("progress listener failed")
+                    message = conn.recv()
+                except (EOFError, OSError, pickle.UnpicklingError, ValueError):
+                    self._worker_died(w, process)
+                    continue
+                self._handle(w, *message)
+            self._check_alive()
+
+    def _handle(self, w: _Worker, index: int, task_id, kind: str, payload) -> None:
+        callback = None
+        with self._lock:
+            if kind == "ready":
+                w.ready = True
+                self.setup_times.append(float(payload))
+                self._dispatch_locked()
+            elif kind == "setup_failed":
+                self.setup_error = str(payload)
+                _log.error("solver worker %d could not build its solver:\n%s", index, payload)
+                self._fail_all_locked(
+                    f"the solver could not be built: {payload.strip().splitlines()[-1]}")
+            elif kind == "progress":
+                task = self._running.get(task_id)
+                callback = task.on_progress if task is not None else None
+            elif w.task_id == task_id:
+                if kind == "done":
+                    outcome = TaskOutcome(result=payload)
+                else:
+                    outcome = TaskOutcome(reason=payload[0], message=payload[1])
+                self._finish_locked(w, outcome)
+                self._dispatch_locked()
+        if callback is not None:
+            try:
+                callback(payload)
+            except Exception:  # noqa: BLE001 - a listener must not stop the reader
+                _log.exception("progress listener failed")
 
     def _fail_all_locked(self, message: str) -> None:
         for task in self._queue + list(self._running.values()):
@@ -297,14 +344,29 @@ class SolverPool:
 
     def _check_alive(self) -> None:
         with self._lock:
-            if self._closed or self.setup_error:
+            dead = [(w, w.process) for w in self._workers
+                    if w.process is not None and not w.process.is_alive()]
+        for w, process in dead:
+            self._worker_died(w, process)
+
+    def _worker_died(self, w: _Worker, process) -> None:
+        """Fail the dead worker's task with the reason, start a new process (once per
+        dead ``process``)."""
+        with self._lock:
+            if self._closed or self.setup_error or w.process is not process:
                 return
-            for w in self._workers:
-                if w.process is not None and not w.process.is_alive():
-                    code = w.process.exitcode
-                    _log.error("solver worker %d died (exit code %s); restarting it", w.index, code)
-                    if w.task_id is not None:
-                        self._finish_locked(w, TaskOutcome(
-                            reason="solver_failure",
-                            message=f"the solver process died (exit code {code}) during the solve"))
-                    w.start(self._ctx, self._results)
+            w.process.join(timeout=2.0)  # a broken pipe may come just before the exit
+            if w.process.is_alive():  # garbled pipe, live process: it cannot report again
+                w.process.kill()
+                w.process.join(timeout=2.0)
+            code = w.process.exitcode
+            how = (f"killed by signal {-code}" if code is not None and code < 0
+                   else f"exit code {code}")
+            _log.error("solver worker %d died (%s); restarting it", w.index, how)
+            if w.task_id is not None:
+                self._finish_locked(w, TaskOutcome(
+                    reason="solver_failure",
+                    message=f"the solver process died ({how}) during the solve; a new "
+                            "solver process is started, ask again to retry"))
+            w.conn.close()
+            w.start(self._ctx)
