@@ -147,7 +147,14 @@ def run_solve(args: argparse.Namespace) -> int:
             print(f"bipgait solve: cannot warm-start: {exc}", file=sys.stderr)
             return EXIT_USAGE
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        if not os.access(out, os.W_OK | os.X_OK):
+            raise PermissionError(f"[Errno 13] Permission denied: '{out}'")
+    except OSError as exc:
+        print(f"bipgait solve: cannot use the output directory {out}: "
+              f"{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_USAGE
     if args.multistart:
         from bipgait_ros.gait.multistart import guess_grid, multistart, spread
 
@@ -168,10 +175,15 @@ def run_solve(args: argparse.Namespace) -> int:
             if exc.cycle is not None:  # solved but not verified: keep the evidence, apart
                 write_gait_json(out / REJECTED_FILE, exc.cycle, exc.solution)
             return fail(exc.reason, str(exc))
-    write_solution(out / "solution.json", result.solution, robot.source_sha256)
-    write_gait_json(out / "gait.json", result.cycle, result.solution)
-    write_samples_csv(out / "samples.csv", result.cycle)
-    write_plots(result.cycle, out)
+    try:
+        write_solution(out / "solution.json", result.solution, robot.source_sha256)
+        write_gait_json(out / "gait.json", result.cycle, result.solution)
+        write_samples_csv(out / "samples.csv", result.cycle)
+        write_plots(result.cycle, out)
+    except OSError as exc:
+        print(f"bipgait solve: cannot write into {out}: {exc.strerror or exc}"
+              f"{' (' + exc.filename + ')' if exc.filename else ''}", file=sys.stderr)
+        return EXIT_USAGE
     f, rep = result.cycle.figures, result.solution.report
     print(f"verified optimum at {speed} m/s: step {f['step_length']:.3f} m in {f['step_time']:.3f} s "
           f"(DS {100 * f['ds_share']:.1f} %), J = {f['J']:.1f}, {f['energy_per_meter']:.0f} J/m; "
@@ -251,19 +263,61 @@ def add_replay_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run_replay(args: argparse.Namespace) -> int:
-    from bipgait_ros.export.bag import bag_files
+    import math
 
+    from bipgait_ros.export.bag import BagError, check_bag
+
+    for name in ("rate", "delay"):
+        value = getattr(args, name)
+        if not math.isfinite(value) or value < 0 or (name == "rate" and value == 0):
+            print(f"bipgait replay: --{name} {value:g} must be a finite number "
+                  f"{'> 0' if name == 'rate' else '>= 0'}", file=sys.stderr)
+            return EXIT_USAGE
     try:
-        bag_files(args.bag)
-    except (OSError, ValueError) as exc:
+        check_bag(args.bag)  # a damaged bag is never replayed in part as if whole
+    except (BagError, OSError) as exc:
         print(f"bipgait replay: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    if not (args.rate > 0):
-        print("bipgait replay: --rate must be positive", file=sys.stderr)
         return EXIT_USAGE
     from bipgait_ros.ros.replay import run
 
     return run(args.bag, rate=args.rate, loop=args.loop, delay_s=args.delay, args=args.ros_args)
+
+
+# --- bipgait bag -------------------------------------------------------------------
+def add_bag_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "bag", help="check a recorded bag, or recover what is readable of a damaged one",
+        description="check: read the whole bag, exit 0 if it is whole, else name the file "
+        "and the damage (exit 1). recover: write what is readable of a damaged bag (a copy "
+        "cut short, a crash), up to the damage, as a new re-indexed bag, like `mcap "
+        "recover` and `ros2 bag reindex`.")
+    sub = p.add_subparsers(dest="bag_command", metavar="ACTION", required=True)
+    check = sub.add_parser("check", help="read the whole bag; report damage")
+    check.add_argument("bag", help="bag directory or .mcap file")
+    recover = sub.add_parser("recover", help="write the readable part of a damaged bag")
+    recover.add_argument("bag", help="bag directory or .mcap file")
+    recover.add_argument("--out", help="the new bag directory (default <bag>_recovered)")
+    p.set_defaults(handler=run_bag)
+    return p
+
+
+def run_bag(args: argparse.Namespace) -> int:
+    from bipgait_ros.export.bag import BagError, check_bag, recover_bag
+
+    try:
+        if args.bag_command == "check":
+            print(f"{args.bag}: whole, {check_bag(args.bag)} messages")
+            return EXIT_OK
+        out, kept, damage = recover_bag(args.bag, args.out)
+    except BagError as exc:
+        print(f"bipgait bag: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except (OSError, ValueError) as exc:
+        print(f"bipgait bag: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    print(f"recovered {kept} messages into {out}"
+          + (f" (damage: {damage})" if damage else " (the bag was whole)"))
+    return EXIT_OK
 
 
 # --- registration ------------------------------------------------------------------
@@ -272,6 +326,7 @@ SUBCOMMANDS = [
     add_atlas_parser,
     add_request_parser,
     add_replay_parser,
+    add_bag_parser,
 ]
 
 

@@ -11,11 +11,12 @@ bipgait:
     robot_file: ""          # robot YAML; "" = the packaged config/bip.yaml
     cache_dir: ""           # solved gaits; "" = $XDG_CACHE_HOME/bipgait_ros (~/.cache/bipgait_ros)
     bag_dir: ""             # rosbag2 recordings; "" = <cache_dir>/bags
-    stream_rate_hz: 200.0   # Hz, rate of the streamed references and of the recorded bags
+    stream_rate_hz: 200.0   # Hz, rate of the streamed references and of the recorded bags (<= 10000)
     trajectory_rate_hz: 100.0  # Hz, points of the served JointTrajectory (response, latched
                             # ~/trajectory, bags' trajectory), exact pos/vel/acc; 0 < rate <= 1000
     stream_on_success: true # start streaming a gait as soon as a request served it
-    bag_periods: 1          # gait periods recorded in each bag
+    bag_periods: 1          # gait periods recorded in each bag (1 to 100)
+    max_queued_solves: 16   # new speeds solved or waiting at once; more are refused (busy)
     knots_ds: 5             # spline knots, double-support phase
     knots_ss: 9             # spline knots, single-support phase
     max_iter: 3000          # IPOPT iteration limit (as `bipgait solve`)

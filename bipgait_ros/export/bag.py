@@ -54,10 +54,13 @@ Messages are encoded by ``mcap_ros2``'s CDR encoder, which writes exactly the pa
 """
 from __future__ import annotations
 
+import fcntl
+import io
 import json
 import os
 import re
 import shutil
+import struct
 import sys
 import tempfile
 import time
@@ -66,8 +69,14 @@ from pathlib import Path
 from typing import Iterable, Iterator, NamedTuple
 
 import yaml
+from mcap.exceptions import EndOfFile, McapError
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
+from mcap.records import Channel, Footer, Message, Metadata, Schema
+from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap.writer import CompressionType
+from mcap.writer import MCAP0_MAGIC
+from mcap.writer import Writer as McapWriter
 from mcap_ros2.decoder import DecoderFactory
 from mcap_ros2.writer import Writer as _McapRos2Writer
 
@@ -399,7 +408,8 @@ def write_gait_bag(
         },
     )
 
-    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=".partial", dir=parent))
+    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=PARTIAL_SUFFIX, dir=parent))
+    lock = _hold(tmp)  # remove_abandoned() leaves a locked (live) writer's directory alone
     try:
         mcap_path = tmp / f"{name}_0.mcap"
         with open(mcap_path, "wb") as f:
@@ -448,25 +458,320 @@ def write_gait_bag(
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    finally:
+        os.close(lock)
     _fsync_path(parent)
     return final
 
 
+# --------------------------------------------------------------------------- left-overs
+PARTIAL_SUFFIX = ".partial"
+
+
+def _hold(path: Path) -> int:
+    """An fd holding an exclusive flock on ``path`` (file or directory) until closed;
+    the kernel drops it when the holder dies, even by SIGKILL."""
+    fd = os.open(path, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    return fd
+
+
+def held(path: Path) -> bool:
+    """Whether a live process holds ``path``'s flock (see :func:`_hold`)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return False
+    except OSError:
+        return True
+    finally:
+        os.close(fd)
+
+
+def remove_abandoned(directory, pattern: str) -> list[Path]:
+    """Remove the temporary files or directories matching ``pattern`` in ``directory``
+    that no live writer holds (left by a writer that was killed); returns them."""
+    removed = []
+    try:
+        candidates = sorted(Path(directory).glob(pattern))
+    except OSError:
+        return removed
+    for path in candidates:
+        if held(path):
+            continue
+        try:
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            else:
+                path.unlink()
+        except OSError:
+            continue
+        removed.append(path)
+    return removed
+
+
+def remove_abandoned_bags(parent) -> list[Path]:
+    """Half-written bags (``.<name>.*.partial``) of writers that died, in ``parent``."""
+    return remove_abandoned(parent, f".*{PARTIAL_SUFFIX}")
+
+
 # --------------------------------------------------------------------------- reading
+class BagError(ValueError):
+    """A bag that cannot be read as whole; ``str()`` is one line naming the file and
+    what is wrong with it."""
+
+
 def bag_files(path: str | os.PathLike) -> list[Path]:
-    """The MCAP files of a bag directory (from its metadata.yaml) or a bare .mcap file."""
+    """The MCAP files of a bag directory (from its metadata.yaml) or a bare .mcap file.
+
+    Raises :class:`BagError` for a metadata.yaml that is not rosbag2 metadata or names
+    no readable MCAP file, FileNotFoundError for a path that is not a bag."""
     path = Path(path)
     if path.is_dir():
         meta_path = path / "metadata.yaml"
         if not meta_path.is_file():
             raise FileNotFoundError(f"{path} is not a rosbag2 bag: no metadata.yaml")
-        info = yaml.safe_load(meta_path.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
-        if info.get("storage_identifier") != "mcap":
-            raise ValueError(f"{path}: storage {info.get('storage_identifier')!r} is not mcap")
-        return [path / Path(p).name for p in info["relative_file_paths"]]
+        info = _bag_info(meta_path)
+        files = []
+        for rel in info["relative_file_paths"]:
+            if not isinstance(rel, str) or Path(rel).name != rel or rel in (".", ".."):
+                raise BagError(f"{meta_path}: relative_file_paths holds {rel!r}, not a file "
+                               "name in the bag directory")
+            file_path = path / rel
+            if not file_path.is_file():
+                raise BagError(f"{meta_path}: names {rel}, which is not in {path}")
+            files.append(file_path)
+        return files
     if path.suffix == ".mcap" and path.is_file():
         return [path]
     raise FileNotFoundError(f"{path} is neither a rosbag2 directory nor an .mcap file")
+
+
+def _bag_info(meta_path: Path) -> dict:
+    """The ``rosbag2_bagfile_information`` of a metadata.yaml, checked for what we read."""
+    try:
+        data = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        what = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise BagError(f"{meta_path}: not readable YAML ({what})") from None
+    info = data.get("rosbag2_bagfile_information") if isinstance(data, dict) else None
+    if not isinstance(info, dict):
+        raise BagError(f"{meta_path}: not rosbag2 metadata (no rosbag2_bagfile_information)")
+    if info.get("storage_identifier") != "mcap":
+        raise BagError(f"{meta_path}: storage {info.get('storage_identifier')!r} is not mcap")
+    files = info.get("relative_file_paths")
+    if not isinstance(files, list) or not files:
+        raise BagError(f"{meta_path}: relative_file_paths is missing or empty")
+    count = info.get("message_count")
+    if count is not None and (isinstance(count, bool) or not isinstance(count, int) or count < 0):
+        raise BagError(f"{meta_path}: message_count {count!r} is not a count")
+    return info
+
+
+def _scan_mcap(file_path: Path):
+    """(records read in order, error or None): every record up to the first damage,
+    the records of whole chunks CRC-checked and those of an uncompressed chunk cut
+    short as far as they are whole. A clean file ends with its footer and magic."""
+    try:
+        data = Path(file_path).read_bytes()
+    except OSError as exc:
+        return [], exc
+    if data[:len(MCAP0_MAGIC)] != MCAP0_MAGIC:
+        return [], BagError("not an MCAP file (no MCAP magic at the start)")
+    records, cut = _walk(data, len(MCAP0_MAGIC), whole=_read_record)
+    if isinstance(cut, Exception):
+        return records, cut
+    if cut is not None:
+        opcode, start = cut
+        if opcode == Opcode.CHUNK:
+            records += _partial_chunk(data[start + 9:])
+        return records, EOFError(f"cut short in a record at byte {start} of {len(data)}")
+    if not (records and isinstance(records[-1], Footer)):
+        return records, EOFError("no footer")
+    return records, None
+
+
+def _walk(buf: bytes, pos: int, whole):
+    """Parse the records of ``buf`` from ``pos`` until a footer, the end, or a record
+    cut short: (records, None | (opcode, offset) of the cut record | the error)."""
+    records = []
+    while pos < len(buf):
+        if pos + 9 > len(buf):
+            return records, (None, pos)
+        opcode, length = buf[pos], int.from_bytes(buf[pos + 1:pos + 9], "little")
+        end = pos + 9 + length
+        if end > len(buf):
+            return records, (opcode, pos)
+        try:
+            got = whole(buf[pos:end])
+        except (McapError, CRCValidationError, struct.error, ValueError, EOFError) as exc:
+            return records, exc
+        records += got
+        pos = end
+        if opcode == Opcode.FOOTER:
+            if buf[pos:pos + len(MCAP0_MAGIC)] != MCAP0_MAGIC:
+                return records, EOFError("no MCAP magic after the footer")
+            break
+    return records, None
+
+
+def _read_record(raw: bytes) -> list:
+    """The record in ``raw`` (a chunk: its records, CRC-checked)."""
+    out = []
+    try:
+        for record in StreamReader(io.BytesIO(raw), skip_magic=True, validate_crcs=True).records:
+            out.append(record)
+    except EndOfFile:
+        pass
+    return out
+
+
+def _partial_chunk(body: bytes) -> list:
+    """The whole records at the start of an uncompressed chunk cut short."""
+    try:
+        comp_len = int.from_bytes(body[28:32], "little")
+        compression = body[32:32 + comp_len].decode()
+        start = 32 + comp_len + 8
+    except (UnicodeDecodeError, IndexError):
+        return []
+    if compression or len(body) < start:
+        return []  # a compressed chunk cut short cannot be decoded
+    records, _ = _walk(body[start:], 0, whole=_read_record)
+    return records
+
+
+def _describe(error) -> str:
+    if isinstance(error, EOFError):
+        return f"truncated ({error})"
+    if isinstance(error, BagError):
+        return str(error)
+    return f"damaged ({type(error).__name__}: {error})"
+
+
+def check_bag(path: str | os.PathLike) -> int:
+    """Read a whole bag (directory or bare .mcap) and return its number of messages;
+    raise :class:`BagError` naming the file and the damage if any part of it cannot be
+    read (truncated, bad CRC, garbage metadata) or it holds fewer messages than its
+    metadata.yaml says. Whatever serves or replays a bag checks it first."""
+    path = Path(path)
+    files = bag_files(path)
+    total = 0
+    for file_path in files:
+        records, error = _scan_mcap(file_path)
+        if error is not None:
+            raise BagError(f"{file_path}: {_describe(error)}; `bipgait bag recover {path}` "
+                           "writes what is readable")
+        total += sum(isinstance(r, Message) for r in records)
+    if path.is_dir():
+        expected = _bag_info(path / "metadata.yaml").get("message_count")
+        if expected is not None and expected != total:
+            raise BagError(f"{path / 'metadata.yaml'}: says {expected} messages, the MCAP "
+                           f"files hold {total}; `bipgait bag recover {path}` re-indexes it")
+    return total
+
+
+def recover_bag(path: str | os.PathLike, out: str | os.PathLike | None = None) -> tuple[Path, int, str]:
+    """Write what is readable of a damaged bag, up to the damage, as a new whole bag
+    (re-indexed MCAP, metadata.yaml recounted), like ``mcap recover`` and
+    ``ros2 bag reindex``. ``out``: the new bag directory (default ``<bag>_recovered``
+    beside it; must not exist). Returns (out, messages kept, what was wrong or '').
+    Messages of a chunk cut short are lost with it; the schemas, channels (topic, QoS)
+    and the bag's custom_data are kept."""
+    path = Path(path)
+    if path.is_dir():
+        mcaps = sorted(path.glob("*.mcap"))
+        try:
+            mcaps = bag_files(path)
+        except BagError:
+            pass  # garbage metadata.yaml: recover the MCAP files themselves
+        if not mcaps:
+            raise BagError(f"{path}: no .mcap file to recover")
+    elif path.suffix == ".mcap" and path.is_file():
+        mcaps = [path]
+    else:
+        raise FileNotFoundError(f"{path} is neither a rosbag2 directory nor an .mcap file")
+    base = path if path.is_dir() else path.with_suffix("")
+    out = Path(out) if out is not None else base.with_name(base.name + "_recovered")
+    validate_bag_name(out.name)
+    if out.exists():
+        raise FileExistsError(f"{out} exists already; not overwriting")
+    schemas, channels, messages, metadata, damage = {}, {}, [], {}, []
+    for file_path in mcaps:
+        records, error = _scan_mcap(file_path)
+        if error is not None:
+            damage.append(f"{file_path.name}: {_describe(error)}")
+        for r in records:
+            if isinstance(r, Schema):
+                schemas.setdefault(r.id, r)
+            elif isinstance(r, Channel):
+                channels.setdefault(r.id, r)
+            elif isinstance(r, Message) and r.channel_id in channels:
+                messages.append(r)
+            elif isinstance(r, Metadata):
+                metadata.setdefault(r.name, r.metadata)
+    messages.sort(key=lambda m: m.log_time)
+    counts = {c.topic: 0 for c in channels.values()}
+    for m in messages:
+        counts[channels[m.channel_id].topic] += 1
+    custom = _old_custom_data(path, metadata)
+    topics = [{"name": c.topic, "type": schemas[c.schema_id].name if c.schema_id in schemas else "",
+               "qos": (yaml.safe_load(c.metadata.get("offered_qos_profiles", "") or "[]") or [{}])[0],
+               "hash": c.metadata.get("topic_type_hash", "")} for c in channels.values()]
+    t_first = messages[0].log_time if messages else 0
+    t_last = messages[-1].log_time if messages else 0
+    meta = _metadata(out.name, topics, counts, t_first, t_last, custom)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=PARTIAL_SUFFIX, dir=out.parent))
+    lock = _hold(tmp)
+    try:
+        with open(tmp / f"{out.name}_0.mcap", "wb") as f:
+            writer = McapWriter(f, compression=CompressionType.NONE)
+            writer.start(profile="ros2", library="bipgait_ros.export.bag recover")
+            schema_ids = {sid: writer.register_schema(sc.name, sc.encoding, sc.data)
+                          for sid, sc in schemas.items()}
+            channel_ids = {cid: writer.register_channel(ch.topic, ch.message_encoding,
+                                                        schema_ids.get(ch.schema_id, 0), ch.metadata)
+                           for cid, ch in channels.items()}
+            for m in messages:
+                writer.add_message(channel_ids[m.channel_id], m.log_time, m.data, m.publish_time,
+                                   m.sequence)
+            writer.add_metadata("rosbag2", {"serialized_metadata": _dump_yaml(meta)})
+            writer.finish()
+            f.flush()
+            os.fsync(f.fileno())
+        with open(tmp / "metadata.yaml", "w", encoding="utf-8") as f:
+            f.write(_dump_yaml({"rosbag2_bagfile_information": meta}))
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o755)
+        os.rename(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    finally:
+        os.close(lock)
+    return out, len(messages), "; ".join(damage)
+
+
+def _old_custom_data(path: Path, metadata: dict) -> dict:
+    """custom_data of the damaged bag: from its metadata.yaml, else from the copy in
+    its MCAP's ``rosbag2`` metadata record; {} if neither reads."""
+    sources = []
+    if path.is_dir():
+        try:
+            sources.append(_bag_info(path / "metadata.yaml"))
+        except (BagError, OSError):
+            pass
+    try:
+        sources.append(yaml.safe_load(metadata.get("rosbag2", {}).get("serialized_metadata", "")))
+    except yaml.YAMLError:
+        pass
+    for info in sources:
+        if isinstance(info, dict) and isinstance(info.get("custom_data"), dict):
+            return {str(k): str(v) for k, v in info["custom_data"].items()}
+    return {}
 
 
 def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
@@ -488,5 +793,6 @@ __all__ = [
     "LATCHED_TOPICS", "STREAM_QOS", "LATCHED_QOS", "qos_profile", "topic_qos",
     "interface_prefixes", "find_msg_file", "msg_dependencies", "message_definition",
     "type_description_hash", "validate_bag_name", "topic_name", "write_gait_bag",
-    "bag_files", "read_bag",
+    "bag_files", "read_bag", "BagError", "check_bag", "recover_bag", "held",
+    "remove_abandoned", "remove_abandoned_bags", "PARTIAL_SUFFIX",
 ]

@@ -9,11 +9,13 @@ Also a node on its own: ``python -m bipgait_ros.ros.replay --ros-args -p bag:=PA
 from __future__ import annotations
 
 import importlib
+import math
 import sys
 import threading
 import time
 
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
@@ -83,6 +85,8 @@ class ReplayNode(Node):
         loop = self.declare_parameter("loop", bool(loop)).value
         if not bag:
             raise ValueError("no bag given (parameter bag)")
+        if not (math.isfinite(rate) and rate > 0):
+            raise ValueError(f"rate {rate!r} must be a finite number > 0")
         self.replayer = BagReplayer(self, bag, rate=rate, loop=loop)
         self.get_logger().info(
             f"replaying {bag}: {len(self.replayer.messages)} messages on "
@@ -93,7 +97,8 @@ class ReplayNode(Node):
 
 def run(bag: str, rate: float = 1.0, loop: bool = False, delay_s: float = 1.0,
         args=None) -> int:
-    """Replay until done (or SIGINT/SIGTERM when looping); 0 when done."""
+    """Replay until done (or SIGINT/SIGTERM when looping); 0 when done, 2 for a bag or
+    parameter that cannot be replayed (logged)."""
     return _spin_replay(lambda: ReplayNode(bag, rate, loop, delay_s), args, drain=True)
 
 
@@ -103,7 +108,11 @@ def _spin_replay(make_node, args, drain: bool = False) -> int:
     node = None
     executor = SingleThreadedExecutor()
     try:
-        node = make_node()
+        try:
+            node = make_node()
+        except (ValueError, OSError, ParameterException) as exc:  # bad bag, parameter
+            rclpy.logging.get_logger("bipgait_replay").fatal(f"cannot replay: {exc}")
+            return 2
         executor.add_node(node)
         while rclpy.ok() and not node.replayer.done.is_set():
             executor.spin_once(timeout_sec=0.2)

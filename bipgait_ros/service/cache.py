@@ -10,6 +10,7 @@ is a :class:`CacheError` and the entry is recomputed, never served.
 """
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
@@ -17,7 +18,8 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from bipgait_ros.export.files import (SolutionFileError, atomic_write_text, gait_summary, read_solution,
+from bipgait_ros.export.bag import remove_abandoned
+from bipgait_ros.export.files import (SolutionFileError, atomic_write, gait_summary, read_solution,
                                       solution_record)
 from bipgait_ros.gait.nlp import FORMULATION
 
@@ -88,9 +90,23 @@ def entry_text(key: CacheKey, solution, cycle) -> str:
 
 
 def write_entry(cache_dir: Path, key: CacheKey, solution, cycle) -> Path:
+    """Write the entry atomically (temporary file, fsync, rename). The temporary file
+    is flock'ed while it is written, so :func:`remove_abandoned_temp_files` of another
+    process never takes a live writer's file."""
     path = Path(cache_dir) / key.file_name
-    atomic_write_text(path, entry_text(key, solution, cycle))
+    text = entry_text(key, solution, cycle)
+
+    def write(f):
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX)
+        f.write(text)
+
+    atomic_write(path, write)
     return path
+
+
+def remove_abandoned_temp_files(cache_dir: Path) -> list[Path]:
+    """Temporary cache files left by a writer that died (``.gait_v*.json.*.tmp``)."""
+    return remove_abandoned(cache_dir, ".gait_v*mmps_*.json.*.tmp")
 
 
 def load_entry(path: Path, key: CacheKey, nlp, options):

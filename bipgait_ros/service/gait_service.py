@@ -69,6 +69,7 @@ class CacheEntry:
     cache_path: str = ""
     bag_path: str = ""
     bag_error: str = ""
+    bag_signature: tuple | None = None  # (size, mtime) of the bag's files when checked
     warm_from: float | None = None
     trajectory: tuple | None = None  # (rate_hz, the period resampled for the JointTrajectory)
 
@@ -118,6 +119,16 @@ class _Flight:
     last_progress: TaskProgress | None = None
 
 
+def _signature(bag: Path) -> tuple | None:
+    """(name, size, mtime) of the files of a bag directory; None if there is none. A
+    bag changed (cut short, rewritten) after it was checked has another signature."""
+    try:
+        return tuple(sorted((e.name, e.stat().st_size, e.stat().st_mtime_ns)
+                            for e in os.scandir(bag) if e.is_file()))
+    except OSError:
+        return None
+
+
 def bag_name(key: cachemod.CacheKey, rate_hz: float, n_periods: int,
              trajectory_rate_hz: float) -> str:
     """The server's name for the recording of a gait: never derived from client text.
@@ -158,6 +169,7 @@ class GaitService:
         self.bag_dir = self.settings.resolved_bag_dir()
         self.cache_dir_error = self._ensure_dir(self.cache_dir, "cache")
         self.bag_dir_error = self._ensure_dir(self.bag_dir, "bag")
+        self._remove_abandoned()
         self._disk: dict[int, Path] = cachemod.scan(self.cache_dir, self._digest)
         self.stats = {"solves": 0, "cache_hits": 0, "disk_loads": 0, "corrupt_entries": 0,
                       "joined": 0, "failures": 0}
@@ -353,12 +365,14 @@ class GaitService:
 
     # ----------------------------------------------------------------- cache
     def _bag_ready(self, entry: CacheEntry, settings: ServiceSettings) -> bool:
-        """Whether the entry's bag for these settings is recorded (or cannot be)."""
+        """Whether the entry's bag for these settings is recorded and unchanged since it
+        was checked (or cannot be recorded): a stat, no read."""
         if self.bag_dir_error:
             return True
         name = bag_name(entry.key, settings.stream_rate_hz, settings.bag_periods,
                         settings.trajectory_rate_hz)
-        return entry.bag_path == str(self.bag_dir / name) and os.path.isdir(entry.bag_path)
+        return entry.bag_path == str(self.bag_dir / name) and entry.bag_signature == _signature(
+            self.bag_dir / name)
 
     def _load(self, flight: _Flight) -> None:
         """I/O thread: a disk entry into memory, then answer; a bad file is solved."""
@@ -537,10 +551,12 @@ class GaitService:
             return
         name = bag_name(entry.key, rate, periods, traj_rate)
         path = self.bag_dir / name
-        if entry.bag_path == str(path) and os.path.isdir(entry.bag_path):
+        if entry.bag_path == str(path) and entry.bag_signature == _signature(path):
             return
         with self._bag_lock:  # one writer per bag name
-            if not (path / "metadata.yaml").is_file():
+            if path.exists() and not self._bag_whole(path):
+                self._discard_bag(path)
+            if not path.exists():
                 try:
                     write_gait_bag(entry.period, self.bag_dir, name, rate_hz=rate, n_periods=periods,
                                    trajectory=self.trajectory_of(entry, traj_rate),
@@ -551,10 +567,31 @@ class GaitService:
                     pass
                 except OSError as exc:
                     self._log(logging.ERROR, f"cannot record the bag {path}: {exc}")
-                    entry.bag_path = ""
+                    entry.bag_path, entry.bag_signature = "", None
                     entry.bag_error = str(exc)
                     return
-            entry.bag_path = str(path)
+            entry.bag_path, entry.bag_signature, entry.bag_error = str(path), _signature(path), ""
+
+    def _bag_whole(self, path: Path) -> bool:
+        """Read the whole existing bag before reusing it (once per process and file)."""
+        from bipgait_ros.export.bag import BagError, check_bag
+
+        try:
+            check_bag(path)
+            return True
+        except (BagError, OSError) as exc:
+            self._log(logging.WARNING, f"bag not served, will record it again: {exc}")
+            return False
+
+    def _discard_bag(self, path: Path) -> None:
+        """Move a damaged bag aside (``<name>.damaged-<time>``) for inspection or
+        ``bipgait bag recover``; its name is then free for a new recording."""
+        aside = path.with_name(f"{path.name}.damaged-{time.strftime('%Y%m%dT%H%M%S')}")
+        try:
+            os.rename(path, aside)
+            self._log(logging.WARNING, f"moved the damaged bag to {aside}")
+        except OSError as exc:
+            self._log(logging.ERROR, f"cannot move the damaged bag {path} aside: {exc}")
 
     # ----------------------------------------------------------------- answers
     def _answer(self, entry: CacheEntry, settings: ServiceSettings, *, from_cache: bool,
@@ -582,6 +619,19 @@ class GaitService:
             trajectory=self.trajectory_of(entry, settings.trajectory_rate_hz),
             key=entry.key,
         )
+
+    def _remove_abandoned(self) -> None:
+        """Start-up: remove the temporary files of writers that were killed (half cache
+        files, half bags), so they never pile up; live writers' files are locked."""
+        from bipgait_ros.export.bag import remove_abandoned_bags
+
+        removed = []
+        if not self.cache_dir_error:
+            removed += cachemod.remove_abandoned_temp_files(self.cache_dir)
+        if not self.bag_dir_error:
+            removed += remove_abandoned_bags(self.bag_dir)
+        for path in removed:
+            self._log(logging.WARNING, f"removed {path}, left half-written by a writer that died")
 
     def _ensure_dir(self, path: Path, what: str) -> str:
         """'' if ``path`` is a writable directory (created if needed), else why not."""

@@ -14,7 +14,7 @@ from pathlib import Path
 import yaml
 from mcap.reader import make_reader
 
-from bipgait_ros.export.bag import bag_files
+from bipgait_ros.export.bag import bag_files, check_bag
 
 
 @dataclass(frozen=True)
@@ -32,7 +32,12 @@ class RawMessage:
 
 
 def read_raw(path) -> tuple[dict[str, RawTopic], list[RawMessage]]:
-    """(topics by name, messages in log-time order) of a bag directory or bare .mcap."""
+    """(topics by name, messages in log-time order) of a bag directory or bare .mcap.
+
+    The whole bag is checked first (:func:`~bipgait_ros.export.bag.check_bag`): a
+    damaged one raises :class:`~bipgait_ros.export.bag.BagError` naming the file, never
+    replays in part as if whole."""
+    check_bag(path)
     topics: dict[str, RawTopic] = {}
     messages: list[RawMessage] = []
     for file_path in bag_files(Path(path)):

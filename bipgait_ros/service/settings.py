@@ -28,6 +28,12 @@ PERIOD_SAMPLE_RATE_HZ = 1000.0
 ``gait.verify.sample_and_verify``): the highest ``trajectory_rate_hz``."""
 
 
+MAX_STREAM_RATE_HZ = 10_000.0
+"""The fastest stream served (ten times the period's 1 kHz samples, interpolated)."""
+MAX_BAG_PERIODS = 100
+"""The most periods one bag records (100 periods at 1 kHz: about 650 000 messages)."""
+
+
 @dataclass(frozen=True)
 class ServiceSettings:
     """What the node is configured with (same names as its ROS parameters).
@@ -71,6 +77,10 @@ class ServiceSettings:
             value = getattr(self, name)
             if not _positive_finite(value):
                 raise InvalidSettings(f"{name} = {value!r} must be a positive finite number")
+        if self.stream_rate_hz > MAX_STREAM_RATE_HZ:
+            raise InvalidSettings(f"stream_rate_hz = {self.stream_rate_hz!r} is above "
+                                  f"{MAX_STREAM_RATE_HZ:g} Hz; 0 < stream_rate_hz <= "
+                                  f"{MAX_STREAM_RATE_HZ:g}")
         rate = self.trajectory_rate_hz
         if not (_positive_finite(rate) and rate <= PERIOD_SAMPLE_RATE_HZ):
             raise InvalidSettings(
@@ -87,6 +97,9 @@ class ServiceSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise InvalidSettings(f"{name} = {value!r} must be an integer >= {low}")
+        if self.bag_periods > MAX_BAG_PERIODS:
+            raise InvalidSettings(f"bag_periods = {self.bag_periods} is above {MAX_BAG_PERIODS}; "
+                                  f"1 <= bag_periods <= {MAX_BAG_PERIODS}")
         if not isinstance(self.stream_on_success, bool):
             raise InvalidSettings(
                 f"stream_on_success = {self.stream_on_success!r} must be true or false")
