@@ -1,0 +1,100 @@
+"""Helpers of the fault suite (test/faults): in-process clients, bounded waits."""
+from __future__ import annotations
+
+import threading
+import time
+
+SEED_SPEEDS = (0.4, 0.5, 0.45)
+SOLVE_TIMEOUT = 300.0
+
+
+class Clients:
+    """An rclpy node of clients spun by a MultiThreadedExecutor in a thread of its own,
+    so any number of calls can be in flight at once (the node's QoS on both ends)."""
+
+    def __init__(self, name: str):
+        from rclpy.executors import MultiThreadedExecutor
+        from rclpy.node import Node
+
+        self.node = Node(name)
+        self.executor = MultiThreadedExecutor(num_threads=4)
+        self.executor.add_node(self.node)
+        self._running = True
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while self._running:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def client(self, srv_type, name: str, timeout: float = 30.0):
+        from bipgait_ros.ros.client import SERVICE_QOS
+
+        client = self.node.create_client(srv_type, name, qos_profile=SERVICE_QOS)
+        assert client.wait_for_service(timeout_sec=timeout), f"{name} did not appear"
+        return client
+
+    def call(self, srv_type, name: str, request, timeout: float = 30.0):
+        """One call, waited for; fails the test on timeout."""
+        client = self.client(srv_type, name)
+        try:
+            return wait_all([client.call_async(request)], timeout)[0]
+        finally:
+            self.node.destroy_client(client)
+
+    def get_gait(self, service: str, speed: float, timeout: float = SOLVE_TIMEOUT, **kw):
+        from bipgait_interfaces.srv import GetGait
+
+        return self.call(GetGait, service, GetGait.Request(speed=float(speed), **kw), timeout)
+
+    def collect(self, msg_type, topic: str, seconds: float):
+        """[(arrival time, message)] received on ``topic`` over ``seconds``."""
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        got = []
+        sub = self.node.create_subscription(
+            msg_type, topic, lambda m: got.append((time.monotonic(), m)),
+            QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
+        try:
+            time.sleep(seconds)
+        finally:
+            self.node.destroy_subscription(sub)
+        return list(got)
+
+    def close(self):
+        self._running = False
+        self._thread.join(timeout=5)
+        self.executor.shutdown(timeout_sec=2)
+        self.node.destroy_node()
+
+
+def wait_all(futures, timeout: float):
+    """The results of rclpy futures completed by another thread; fail on timeout with
+    how many are missing."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not all(f.done() for f in futures):
+        time.sleep(0.02)
+    missing = sum(not f.done() for f in futures)
+    assert missing == 0, f"{missing} of {len(futures)} requests not answered within {timeout:g} s"
+    return [f.result() for f in futures]
+
+
+def wait_for_service(proc, clients, service: str, timeout: float = 60.0) -> None:
+    from bipgait_interfaces.srv import GetGait
+
+    client = clients.node.create_client(GetGait, service)
+    try:
+        deadline = time.monotonic() + timeout
+        while not client.wait_for_service(timeout_sec=0.5):
+            assert proc.popen.poll() is None, f"node exited:\n{proc.output()}"
+            assert time.monotonic() < deadline, f"{service} did not appear:\n{proc.output()}"
+    finally:
+        clients.node.destroy_client(client)
+
+
+def wait_for_log(proc, text: str, timeout: float = 60.0, count: int = 1) -> None:
+    deadline = time.monotonic() + timeout
+    while proc.output().count(text) < count:
+        assert proc.popen.poll() is None, f"node exited before {text!r}:\n{proc.output()}"
+        assert time.monotonic() < deadline, f"no {text!r} within {timeout:g} s:\n{proc.output()}"
+        time.sleep(0.05)
