@@ -28,6 +28,8 @@ PERIOD_SAMPLE_RATE_HZ = 1000.0
 ``gait.verify.sample_and_verify``): the highest ``trajectory_rate_hz``."""
 
 
+MAX_SPEED = 10.0
+"""The fastest max_speed accepted, m/s (the atlas reaches 1.6 m/s; walking ends near 3)."""
 MAX_STREAM_RATE_HZ = 10_000.0
 """The fastest stream served (ten times the period's 1 kHz samples, interpolated)."""
 MAX_BAG_PERIODS = 100
@@ -77,6 +79,10 @@ class ServiceSettings:
             value = getattr(self, name)
             if not _positive_finite(value):
                 raise InvalidSettings(f"{name} = {value!r} must be a positive finite number")
+        if self.max_speed > MAX_SPEED:
+            raise InvalidSettings(f"max_speed = {self.max_speed!r} is above {MAX_SPEED:g} m/s, "
+                                  f"beyond any walking gait; 0 < min_speed <= max_speed <= "
+                                  f"{MAX_SPEED:g}")
         if self.stream_rate_hz > MAX_STREAM_RATE_HZ:
             raise InvalidSettings(f"stream_rate_hz = {self.stream_rate_hz!r} is above "
                                   f"{MAX_STREAM_RATE_HZ:g} Hz; 0 < stream_rate_hz <= "

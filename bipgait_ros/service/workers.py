@@ -32,6 +32,9 @@ from typing import Callable
 
 PROGRESS_INTERVAL_S = 0.2
 """Worker-side throttle of progress messages (the first and last are always sent)."""
+MAX_FAILED_STARTS = 3
+"""A worker that dies this many times in a row before it is ready is not restarted:
+tasks then fail with the reason instead of a restart loop."""
 IDLE_CHECK_S = 1.0
 """An idle worker checks this often that its parent is still alive."""
 
@@ -142,6 +145,7 @@ class _Worker:
     def __init__(self, index: int, robot_file: str, options):
         self.index = index
         self.ready = False
+        self.failed_starts = 0  # deaths in a row before being ready
         self.task_id: int | None = None
         self.args = (robot_file, options)
         self.process = None
@@ -202,9 +206,11 @@ class SolverPool:
                on_progress: Callable[[TaskProgress], None] | None = None) -> tuple[int, Future]:
         future: Future = Future()
         with self._lock:
-            if self._closed:
-                future.set_result(TaskOutcome(reason="solver_failure",
-                                              message="the solver pool is shut down"))
+            if self._closed or self.setup_error:
+                future.set_result(TaskOutcome(
+                    reason="solver_failure",
+                    message=self.setup_error and f"no solver: {self.setup_error.strip().splitlines()[-1]}"
+                    or "the solver pool is shut down"))
                 return 0, future
             task = _Task(next(self._ids), float(speed), warm, future, on_progress)
             self._queue.append(task)
@@ -362,6 +368,13 @@ class SolverPool:
             code = w.process.exitcode
             how = (f"killed by signal {-code}" if code is not None and code < 0
                    else f"exit code {code}")
+            w.failed_starts = 0 if w.ready else w.failed_starts + 1
+            if w.failed_starts >= MAX_FAILED_STARTS:  # dies before it is ready: give up
+                self.setup_error = (f"the solver process died {w.failed_starts} times before "
+                                    f"it was ready (last: {how})")
+                _log.error("solver worker %d: %s; not restarting it", w.index, self.setup_error)
+                self._fail_all_locked(self.setup_error)
+                return
             _log.error("solver worker %d died (%s); restarting it", w.index, how)
             if w.task_id is not None:
                 self._finish_locked(w, TaskOutcome(

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from faultlib import SEED_SPEEDS, Clients, wait_for_service  # noqa: F401
+from faultlib import (SEED_SPEEDS, Clients, publisher_gids, root_conftest,  # noqa: F401
+                      wait_for_new_node, wait_for_service)
 
 
 @pytest.fixture(scope="session")
@@ -19,11 +20,6 @@ def clients(ros_node):
     c = Clients("bipgait_faults_clients")
     yield c
     c.close()
-
-
-def root_conftest(config):
-    """test/conftest.py as loaded by pytest (``import conftest`` would be ambiguous)."""
-    return config.pluginmanager.get_plugin(str(Path(__file__).resolve().parents[1] / "conftest.py"))
 
 
 @pytest.fixture(scope="session")
@@ -64,8 +60,9 @@ def fault_node(node_factory, fault_dirs, clients):
         args = ["-p", f"cache_dir:={cache or c}", "-p", f"bag_dir:={bags or b}"]
         for p in params:
             args += ["-p", p]
+        known = publisher_gids(clients, f"/{name}/joint_states")  # a killed one's ghosts
         proc = node_factory(name=name, extra_args=args)
-        wait_for_service(proc, clients, f"/{name}/get_gait")
+        wait_for_new_node(proc, clients, name, known)
         return proc
 
     return start

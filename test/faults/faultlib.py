@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import threading
 import time
+from pathlib import Path
 
 SEED_SPEEDS = (0.4, 0.5, 0.45)
 SOLVE_TIMEOUT = 300.0
@@ -98,3 +99,27 @@ def wait_for_log(proc, text: str, timeout: float = 60.0, count: int = 1) -> None
         assert proc.popen.poll() is None, f"node exited before {text!r}:\n{proc.output()}"
         assert time.monotonic() < deadline, f"no {text!r} within {timeout:g} s:\n{proc.output()}"
         time.sleep(0.05)
+
+
+def publisher_gids(clients, topic: str) -> set:
+    """The DDS endpoint ids of the publishers of ``topic`` the clients' node knows of
+    (a SIGKILLed node's stay until its discovery lease runs out)."""
+    return {bytes(i.endpoint_gid) for i in clients.node.get_publishers_info_by_topic(topic)}
+
+
+def wait_for_new_node(proc, clients, name: str, known: set, timeout: float = 60.0) -> None:
+    """Wait until node ``name`` of ``proc`` is up AND discovered: a service found by
+    name could still be a killed predecessor's ghost, and a request sent to it alone
+    is lost; so wait for a ~/joint_states publisher not in ``known``."""
+    wait_for_log(proc, f"serving /{name}/get_gait", timeout)
+    deadline = time.monotonic() + timeout
+    while not publisher_gids(clients, f"/{name}/joint_states") - known:
+        assert proc.popen.poll() is None, f"node exited:\n{proc.output()}"
+        assert time.monotonic() < deadline, f"/{name} not discovered:\n{proc.output()}"
+        time.sleep(0.05)
+    time.sleep(0.5)  # its other endpoints (the service's) are announced with it
+
+
+def root_conftest(config):
+    """test/conftest.py as loaded by pytest (``import conftest`` would be ambiguous)."""
+    return config.pluginmanager.get_plugin(str(Path(__file__).resolve().parents[1] / "conftest.py"))

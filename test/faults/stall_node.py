@@ -9,23 +9,21 @@ import os
 import sys
 import time
 
-PATTERN = os.environ["BIPGAIT_STALL_PATTERN"]
-_fsync = os.fsync
 
 
-def _stalling_fsync(fd):
+def _stalling_fsync(fd, _fsync=os.fsync):
     try:
         name = os.readlink(f"/proc/self/fd/{fd}")
     except OSError:
         name = ""
-    if fnmatch.fnmatch(os.path.basename(name), PATTERN):
+    if fnmatch.fnmatch(os.path.basename(name), os.environ["BIPGAIT_STALL_PATTERN"]):
         print(f"STALL {name}", flush=True)
         time.sleep(600)
     return _fsync(fd)
 
 
-os.fsync = _stalling_fsync
+if __name__ == "__main__":  # (not in the solver processes, which import this module)
+    os.fsync = _stalling_fsync
+    from bipgait_ros.ros.node import main
 
-from bipgait_ros.ros.node import main  # noqa: E402 - after the patch
-
-sys.exit(main(sys.argv))
+    sys.exit(main(sys.argv))

@@ -117,14 +117,13 @@ def test_sigkill_mid_cache_write_then_restart(fault_dirs, fault_node, clients, r
                                               test_tmp_dir, request):
     """The node stalls in the fsync of a cache file's temporary copy (test/faults/
     stall_node.py) and is killed there; the restart removes the copy and solves again."""
-    from faultlib import wait_for_service
-
-    from conftest import root_conftest
+    from faultlib import publisher_gids, root_conftest, wait_for_new_node
 
     cache, bags = fault_dirs
     log_path = test_tmp_dir / f"stall-node-{time.time_ns()}.log"
     env = dict(ros_env, BIPGAIT_STALL_PATTERN=".gait_v0590mmps_*.json.*.tmp")
     name = "bipgait_kill_cache"
+    known = publisher_gids(clients, f"/{name}/joint_states")
     with open(log_path, "wb") as log:
         popen = subprocess.Popen(
             [sys.executable, str(HERE / "stall_node.py"), "--ros-args", "-r", f"__node:={name}",
@@ -132,7 +131,7 @@ def test_sigkill_mid_cache_write_then_restart(fault_dirs, fault_node, clients, r
             env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
     proc = root_conftest(request.config).NodeProcess(popen, log_path, name)
     try:
-        wait_for_service(proc, clients, f"/{name}/get_gait")
+        wait_for_new_node(proc, clients, name, known)
         pending = ask(clients, name, 0.59)
         wait_for_log(proc, "STALL ", timeout=300)
         temp = [p for p in cache.iterdir() if p.name.startswith(".gait_v0590mmps_")]
@@ -150,13 +149,33 @@ def test_sigkill_mid_cache_write_then_restart(fault_dirs, fault_node, clients, r
     assert again.popen.poll() is None
 
 
-def test_sigkill_of_a_solver_worker(fault_node, clients):
-    proc = fault_node("bipgait_kill_worker")
-    pending = ask(clients, "bipgait_kill_worker", 0.57)
-    wait_for_log(proc, "solving 0.570 m/s")
-    (worker,) = solver_workers(proc.pid)
-    os.kill(worker, signal.SIGKILL)
-    (r,) = wait_all([pending], 60.0)
+def test_sigkill_of_a_solver_worker(fault_node, clients, tmp_path):
+    """Killed while IPOPT iterates (a cold solve: an empty cache; the ComputeGait
+    feedback says when it is solving): the goal fails with the reason, a new solver
+    process takes the next request."""
+    from rclpy.action import ActionClient
+
+    from bipgait_interfaces.action import ComputeGait
+
+    empty = tmp_path / "empty_cache"
+    proc = fault_node("bipgait_kill_worker", cache=empty)
+    action = ActionClient(clients.node, ComputeGait, "/bipgait_kill_worker/compute_gait")
+    try:
+        assert action.wait_for_server(timeout_sec=30)
+        stages = []
+        (handle,) = wait_all([action.send_goal_async(
+            ComputeGait.Goal(speed=0.57), feedback_callback=lambda f: stages.append(
+                f.feedback.stage))], 30.0)
+        deadline = time.monotonic() + 300
+        while "solving" not in stages:
+            assert time.monotonic() < deadline, stages
+            time.sleep(0.02)
+        (worker,) = solver_workers(proc.pid)
+        os.kill(worker, signal.SIGKILL)
+        (res,) = wait_all([handle.get_result_async()], 60.0)
+    finally:
+        action.destroy()
+    r = res.result
     assert not r.success
     assert "solver failure" in r.message and "killed by signal 9" in r.message, r.message
     wait_for_log(proc, "restarting it")
