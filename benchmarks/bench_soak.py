@@ -11,7 +11,7 @@ start (after a minute of warm-up), every 30 s, and at the end.
 
 Run: ``.venv/bin/python benchmarks/bench_soak.py [--minutes 10] [--clients 10]
 [--json out.json]``. Node, subscriber and clients are three processes on loopback DDS in
-a domain of their own (ROS_DOMAIN_ID 231..260). Speeds the node's cache already holds
+a domain of their own (ROS_DOMAIN_ID 101..130; the tests take 1..100, bench_node 201..230). Speeds the node's cache already holds
 are served from it: give ``--cache-dir`` to reuse one, else a new one fills up.
 """
 from __future__ import annotations
@@ -36,7 +36,7 @@ for _v in ("ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS", "ROS_DISCOVERY_SERVER",
            "FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
     os.environ.pop(_v, None)
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.setdefault("ROS_DOMAIN_ID", str(231 + os.getpid() % 30))
+os.environ.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 30))
 
 
 def percentiles(values, ps=(50, 99)):

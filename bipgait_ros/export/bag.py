@@ -64,6 +64,7 @@ import struct
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
 from typing import Iterable, Iterator, NamedTuple
@@ -408,9 +409,7 @@ def write_gait_bag(
         },
     )
 
-    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=PARTIAL_SUFFIX, dir=parent))
-    lock = _hold(tmp)  # remove_abandoned() leaves a locked (live) writer's directory alone
-    try:
+    with _bag_dir(parent, name, meta) as tmp:
         mcap_path = tmp / f"{name}_0.mcap"
         with open(mcap_path, "wb") as f:
             writer = _BagWriter(
@@ -445,8 +444,21 @@ def write_gait_bag(
             writer.finish()
             f.flush()
             os.fsync(f.fileno())
-        meta_path = tmp / "metadata.yaml"
-        with open(meta_path, "w", encoding="utf-8") as f:
+    return final
+
+
+@contextmanager
+def _bag_dir(parent: Path, name: str, meta: dict):
+    """Build the bag ``parent/name`` atomically: yields a hidden temporary directory
+    (flock'ed, so :func:`remove_abandoned_bags` leaves a live writer alone) for the
+    MCAP file; then writes metadata.yaml, fsyncs and renames it into place. On any
+    failure the temporary directory is removed and nothing exists under the name."""
+    final = parent / name
+    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=PARTIAL_SUFFIX, dir=parent))
+    lock = _hold(tmp)
+    try:
+        yield tmp
+        with open(tmp / "metadata.yaml", "w", encoding="utf-8") as f:
             f.write(_dump_yaml({"rosbag2_bagfile_information": meta}))
             f.flush()
             os.fsync(f.fileno())
@@ -461,7 +473,6 @@ def write_gait_bag(
     finally:
         os.close(lock)
     _fsync_path(parent)
-    return final
 
 
 # --------------------------------------------------------------------------- left-overs
@@ -723,9 +734,7 @@ def recover_bag(path: str | os.PathLike, out: str | os.PathLike | None = None) -
     t_first = messages[0].log_time if messages else 0
     t_last = messages[-1].log_time if messages else 0
     meta = _metadata(out.name, topics, counts, t_first, t_last, custom)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=PARTIAL_SUFFIX, dir=out.parent))
-    lock = _hold(tmp)
-    try:
+    with _bag_dir(out.parent, out.name, meta) as tmp:
         with open(tmp / f"{out.name}_0.mcap", "wb") as f:
             writer = McapWriter(f, compression=CompressionType.NONE)
             writer.start(profile="ros2", library="bipgait_ros.export.bag recover")
@@ -741,17 +750,6 @@ def recover_bag(path: str | os.PathLike, out: str | os.PathLike | None = None) -
             writer.finish()
             f.flush()
             os.fsync(f.fileno())
-        with open(tmp / "metadata.yaml", "w", encoding="utf-8") as f:
-            f.write(_dump_yaml({"rosbag2_bagfile_information": meta}))
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o755)
-        os.rename(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    finally:
-        os.close(lock)
     return out, len(messages), "; ".join(damage)
 
 
