@@ -1,6 +1,7 @@
 """Soak benchmark of the bipgait node (not a test): the node streams at 1 kHz for
 ``--minutes`` (default 10) while ``--clients`` (default 10) clients request random
-speeds of the atlas range (0.2-1.6 m/s, on a 0.01 m/s grid) one after the other.
+speeds of the atlas range (0.2-1.6 m/s, on the atlas's grid of ``--speed-step``, default
+0.1 m/s), each one request after the other with 0-0.5 s between.
 
 Reported (JSON on stdout, ``--json`` to keep it): the stream as a separate subscriber
 process received it (achieved rate, dropped samples = gaps in the header stamps' 1 ms
@@ -139,6 +140,8 @@ def main(argv=None) -> int:
     ap.add_argument("--clients", type=int, default=10)
     ap.add_argument("--warmup-s", type=float, default=60.0,
                     help="streaming and requests before the window starts (default 60)")
+    ap.add_argument("--speed-step", type=float, default=0.1,
+                    help="grid of the random speeds in 0.2-1.6 m/s (default 0.1, the atlas's)")
     ap.add_argument("--cache-dir", help="node cache dir (default: a new one)")
     ap.add_argument("--json", help="write the figures here")
     ap.add_argument("--role", choices=("main", "subscriber"), default="main", help=argparse.SUPPRESS)
@@ -178,17 +181,21 @@ def main(argv=None) -> int:
     spinner = threading.Thread(target=spin, daemon=True)
     spinner.start()
     out = {"machine": {"cpus": os.cpu_count(), "load_avg_start": os.getloadavg()},
-           "minutes": args.minutes, "clients": args.clients, "stream_rate_hz": RATE_HZ}
+           "minutes": args.minutes, "clients": args.clients, "stream_rate_hz": RATE_HZ,
+           "speed_step": args.speed_step}
     answers: list[tuple] = []  # (t, speed, kind, seconds, message)
     memory_log = []
     stop = threading.Event()
+
+    step = args.speed_step
+    n_steps = int(round(1.4 / step))
 
     def client_loop(i: int):
         rng = random.Random(i)
         client = node.create_client(GetGait, "/bipgait/get_gait", qos_profile=SERVICE_QOS)
         client.wait_for_service(timeout_sec=60)
         while not stop.is_set():
-            v = round(rng.uniform(0.2, 1.6), 2)
+            v = round(0.2 + step * rng.randint(0, n_steps), 3)
             t = time.perf_counter()
             future = client.call_async(GetGait.Request(speed=v))
             while not future.done() and time.perf_counter() - t < 600 and not stop.is_set():

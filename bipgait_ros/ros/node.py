@@ -8,8 +8,12 @@ feedback twice a second, cancellation), ``~/start_stream`` / ``~/stop_stream``
 Like the rclpy examples' minimal nodes, the class only wires ROS to
 :class:`bipgait_ros.service.gait_service.GaitService`, which holds the checks, the cache,
 the solver processes and the recordings. Callbacks run on a MultiThreadedExecutor in
-one reentrant group: cached answers and cancel requests are served while solves run
-(in worker processes, so the GIL stays free).
+one reentrant group and never wait for a solve: ``~/get_gait`` and ``~/compute_gait``
+are coroutines that await the service's answer (``GaitService.request`` returns a
+future; rclpy resumes the coroutine when the node wakes the executor on completion),
+so executor threads stay free for cached answers, cancels and parameters however many
+solves are queued. The services (and the action's) take requests through
+:data:`~bipgait_ros.ros.client.SERVICE_QOS` (a 1000-deep queue, as the client).
 
 Run: ``bipgait_node [--ros-args --params-file config/bipgait_node.yaml]``.
 """
