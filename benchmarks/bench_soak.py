@@ -168,7 +168,9 @@ def main(argv=None) -> int:
     from bipgait_interfaces.srv import GetGait
     from bipgait_ros.ros.client import SERVICE_QOS
 
-    rclpy.init()
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C: KeyboardInterrupt
     node = Node("bipgait_soak_clients")
     executor = MultiThreadedExecutor(num_threads=4)
     executor.add_node(node)

@@ -6,8 +6,9 @@ exit code. To add one, write both and list the ``add_`` function in ``SUBCOMMAND
 Subcommands that talk to ROS import rclpy inside their handler only, so that the others
 run where ROS is not installed.
 
-Exit codes: 0 done, 1 the request was answered but failed (e.g. an invalid speed),
-2 bad command line or out-of-range input, 3 no answer from ROS (service missing or
+Exit codes: 0 done, 1 the request was answered but failed (e.g. an invalid speed; for
+``bag check``, a damaged bag), 2 bad command line, out-of-range input or a file that
+cannot be used (one line naming it), 3 no answer from ROS (service missing or
 timed out), 4 infeasible, 5 solver failure, 6 verification failed (``solve``).
 """
 from __future__ import annotations

@@ -68,8 +68,7 @@ def test_bad_parameters_are_refused_and_the_node_keeps_serving(fault_node, clien
     assert proc.popen.poll() is None
 
 
-@pytest.mark.parametrize("speed", [math.nan, math.inf, -math.inf, HUGE, -HUGE, 5e-324])
-def test_bad_goal_speeds_are_refused(fault_node, clients, speed):
+def test_bad_goal_speeds_are_refused(fault_node, clients):
     from action_msgs.msg import GoalStatus
     from rclpy.action import ActionClient
 
@@ -80,12 +79,15 @@ def test_bad_goal_speeds_are_refused(fault_node, clients, speed):
     action = ActionClient(clients.node, ComputeGait, f"/{name}/compute_gait")
     try:
         assert action.wait_for_server(timeout_sec=30)
-        (handle,) = wait_all([action.send_goal_async(ComputeGait.Goal(speed=speed))], 30.0)
-        (res,) = wait_all([handle.get_result_async()], 30.0)
+        for speed in (math.nan, math.inf, -math.inf, HUGE, -HUGE, 5e-324):
+            (handle,) = wait_all([action.send_goal_async(ComputeGait.Goal(speed=speed))], 30.0)
+            (res,) = wait_all([handle.get_result_async()], 30.0)
+            assert res.status == GoalStatus.STATUS_ABORTED, speed
+            assert not res.result.success, speed
+            assert "valid speeds are 0.1 to 2.0 m/s" in res.result.message, res.result.message
     finally:
         action.destroy()
-    assert res.status == GoalStatus.STATUS_ABORTED
-    assert not res.result.success and "valid speeds are 0.1 to 2.0 m/s" in res.result.message
+    assert clients.get_gait(f"/{name}/get_gait", 0.4).success
     assert proc.popen.poll() is None
 
 
