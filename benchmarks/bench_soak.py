@@ -6,7 +6,8 @@ speeds of the atlas range (0.2-1.6 m/s, on the atlas's grid of ``--speed-step``,
 Reported (JSON on stdout, ``--json`` to keep it): the stream as a separate subscriber
 process received it (achieved rate, dropped samples = gaps in the header stamps' 1 ms
 grid, stamps going back, inter-arrival jitter |interval - 1 ms| p50/p99/max), the
-answers by kind (solved, cached, busy, failed, lost) and the cached GetGait latency
+answers by kind (solved, cached, busy, failed, timed_out: no answer within the client's
+600 s, unfinished: in flight at the end) and the cached GetGait latency
 p50/p99, and the resident memory (VmRSS) of the node and of its solver workers at the
 start (after a minute of warm-up), every 30 s, and at the end.
 
@@ -204,7 +205,7 @@ def main(argv=None) -> int:
                 time.sleep(0.001)
             dt = time.perf_counter() - t
             if not future.done():
-                kind, msg = ("unfinished" if stop.is_set() else "lost"), ""
+                kind, msg = ("unfinished" if stop.is_set() else "timed_out"), ""
                 client.remove_pending_request(future)
             else:
                 r = future.result()

@@ -2,7 +2,9 @@
 record, answer.
 
 :class:`GaitService` is what the node's ``~/get_gait`` and ``~/compute_gait`` call
-(from any number of threads at once). A request goes:
+(from any number of threads at once). :meth:`GaitService.request` returns at once with
+a future of the answer; the slow steps run on the service's I/O threads and in the
+solver processes, never in the caller's thread. A request goes:
 
 1. :func:`~bipgait_ros.service.requests.check_speed` against the current speed range;
    the speed is then rounded to the cache's 1 mm/s and solved at exactly that speed.
@@ -12,16 +14,19 @@ record, answer.
 3. Otherwise a solve in a worker process (:class:`~bipgait_ros.service.workers.SolverPool`),
    warm-started from the nearest cached speed. Requests for a key already being solved
    join that solve (one solve per key); each waiter may cancel on its own, and the solve
-   stops when no waiter is left.
+   stops when no waiter is left. At most ``max_queued_solves`` distinct new speeds are
+   solving or queued; one more is refused at once (reason ``busy``).
 4. A verified optimum is stored (memory, then disk, atomically) and recorded as a
-   rosbag2 bag whose name the server chooses; a failure is answered with the solver's
-   reason and is neither cached nor recorded.
+   rosbag2 bag whose name the server chooses (an existing one is read whole first and
+   recorded again if damaged); a failure is answered with the solver's reason and is
+   neither cached nor recorded.
 5. The answer carries the period as the JointTrajectory serves it: resampled at
    ``trajectory_rate_hz`` (:func:`~bipgait_ros.export.ros_convention.trajectory_period`,
    built once per gait and rate); the bag's ``trajectory`` topic holds the same one.
 
-Unwritable cache or bag directories are reported in the answer's message and the log;
-the gait is still served (from memory).
+Unwritable cache or bag directories (or a full disk) are reported in the answer's
+message and the log; the gait is still served (from memory). Temporary files left by a
+writer that was killed are removed at start-up.
 """
 from __future__ import annotations
 

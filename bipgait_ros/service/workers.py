@@ -2,10 +2,12 @@
 
 Each worker is a ``multiprocessing`` 'spawn' process that builds one
 :class:`~bipgait_ros.gait.solve.GaitSolver` at start and keeps it for every task. A
-task is one :func:`~bipgait_ros.gait.pipeline.solve_and_verify` call; its progress comes
-back through a queue (throttled), its cancellation goes through a per-worker
-``multiprocessing.Event`` handed to the solver as ``cancel`` (IPOPT's iteration callback
-checks it every iteration).
+task is one :func:`~bipgait_ros.gait.pipeline.solve_and_verify` call; its progress and
+result come back through the worker's own pipe (throttled), its cancellation goes
+through a per-worker ``multiprocessing.Event`` handed to the solver as ``cancel``
+(IPOPT's iteration callback checks it every iteration). Pipe, task queue and event are
+made anew at each start of a worker, so a worker killed mid-message or holding a lock
+cannot block its successor; a worker dies with the node (PR_SET_PDEATHSIG).
 
 The parent owns the cancel events: it clears a worker's event before handing it a task
 and sets it to cancel that task, so a late cancel cannot hit the next task. A worker
