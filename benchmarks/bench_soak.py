@@ -34,20 +34,13 @@ REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = REPO / ".venv" / "bin"
 RATE_HZ = 1000.0
 
-for _v in ("ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS", "ROS_DISCOVERY_SERVER",
-           "FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
-    os.environ.pop(_v, None)
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 30))
+os.environ.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 30))  # before bench_node's
+from bench_node import percentiles as _percentiles  # noqa: E402 - and its DDS confinement
 
 
-def percentiles(values, ps=(50, 99)):
-    import numpy as np
-
-    a = np.asarray(values, dtype=float)
-    if a.size == 0:
-        return {}
-    return {f"p{p}": float(np.percentile(a, p)) for p in ps} | {"max": float(a.max())}
+def percentiles(values) -> dict:
+    """p50 / p99 / max of ``values`` ({} for none)."""
+    return _percentiles(values) if len(values) else {}
 
 
 def rss_kb(pid: int) -> int:
