@@ -25,6 +25,9 @@ setup(
         ("share/" + package_name + "/config", sorted(glob("config/*.yaml"))),
     ],
     install_requires=["setuptools"],
+    # bipgait sweep (design studies on Dask); scripts/setup.sh installs these pins too.
+    extras_require={"sweep": ["dask==2026.8.0", "distributed==2026.8.0", "bokeh==3.9.2",
+                              "pandas==3.1.2", "pyarrow==26.0.1"]},
     zip_safe=False,
     entry_points={
         "console_scripts": [

@@ -232,6 +232,103 @@ def run_atlas(args: argparse.Namespace) -> int:
     return EXIT_OK if feasible else EXIT_FAILED
 
 
+# --- bipgait sweep -----------------------------------------------------------------
+EXIT_INTERRUPTED = 130
+
+
+def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "sweep",
+        help="design study: every robot variant (--vary) x every speed, on Dask, resumable",
+        description="Solve every combination of the varied robot fields x the speeds: per variant "
+        "an atlas chain (cold at the middle speed, outward warm starts, cold retry, multi-start) "
+        "as one Dask task, on a LocalCluster of this machine's cores or on --scheduler. Writes "
+        "sweep.parquet (one row per variant and speed), per-gait directories as `bipgait solve`, "
+        "each variant's robot.yaml and the plots. Run again with the same arguments to solve only "
+        "what is missing. Exit 0 when every row is settled, 1 if a task failed twice, 2 bad input, "
+        f"{EXIT_INTERRUPTED} interrupted. See docs/SWEEP.md.")
+    p.add_argument("--vary", action="append", required=True, metavar="PATH=START:STOP:STEP",
+                   help="a numeric field of the robot file by dotted path and its values "
+                   "(inclusive range or comma list), e.g. links.trunk.mass=56:86:10; repeat it")
+    p.add_argument("--speeds", required=True, help="START:STOP:STEP (inclusive) or a comma list, m/s")
+    p.add_argument("--out", required=True, help="output directory (the same one resumes a sweep)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a running Dask scheduler (tcp://host:8786); default: a LocalCluster here")
+    p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the cores)")
+    p.add_argument("--start-speed", type=float,
+                   help="where each variant's chain starts cold (default: the middle speed)")
+    p.add_argument("--heatmap-speed", type=float,
+                   help="speed of the energy-per-metre heat map (default: the start speed)")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="solve again the speeds recorded as failed (infeasible, no convergence)")
+    p.add_argument("--no-multistart", action="store_true",
+                   help="no multi-start where the warm and the cold start both fail")
+    p.add_argument("--no-gait-plots", action="store_true",
+                   help="skip the three PNGs of every gait directory (the sweep's plots remain)")
+    add_model_arguments(p)
+    p.set_defaults(handler=run_sweep)
+    return p
+
+
+def run_sweep(args: argparse.Namespace) -> int:
+    from bipgait_ros.gait.nlp import GaitOptions
+    from bipgait_ros.service.settings import packaged_robot_file
+    from bipgait_ros.studies.store import SweepMismatch, gait_dir_name
+
+    try:
+        from bipgait_ros.studies.sweep import dashboard_link, dask_client, plan_study, run_study
+        from bipgait_ros.studies.variants import StudyError
+    except ImportError as exc:
+        print(f"bipgait sweep: needs the sweep extra (dask, distributed, pandas, pyarrow): {exc}; "
+              "run scripts/setup.sh or pip install '.[sweep]'", file=sys.stderr)
+        return EXIT_USAGE
+
+    def usage(message: str) -> int:
+        print(f"bipgait sweep: {message}", file=sys.stderr)
+        return EXIT_USAGE
+
+    if args.workers is not None and args.workers < 1:
+        return usage(f"--workers {args.workers}: give at least 1")
+    if args.workers is not None and args.scheduler:
+        return usage("--workers sizes the LocalCluster; an external --scheduler has its own workers")
+    for name in ("knots_ds", "knots_ss"):
+        if getattr(args, name) < 3:
+            return usage(f"--{name.replace('_', '-')} {getattr(args, name)}: each phase needs at least 3 knots")
+    try:
+        study = plan_study(args.robot or packaged_robot_file(), args.vary, args.speeds, args.out,
+                           GaitOptions(knots_ds=args.knots_ds, knots_ss=args.knots_ss), args.start_speed,
+                           retry_failed=args.retry_failed, gait_plots=not args.no_gait_plots,
+                           multistart=not args.no_multistart)
+    except StudyError as exc:
+        return usage(str(exc))
+    listed = {gait_dir_name(v) for v in study.speeds}
+    for name in ("start_speed", "heatmap_speed"):
+        value = getattr(args, name)
+        if value is not None and gait_dir_name(value) not in listed:
+            return usage(f"--{name.replace('_', '-')} {value}: must be one of the --speeds "
+                         f"({', '.join(f'{v:g}' for v in study.speeds)})")
+    try:
+        with dask_client(args.scheduler, args.workers) as client:
+            link = dashboard_link(client)
+            print(f"bipgait sweep: Dask dashboard at {link}" if link else
+                  "bipgait sweep: no Dask dashboard (bokeh missing on the scheduler)", file=sys.stderr)
+            outcome = run_study(study, client, heatmap_speed=args.heatmap_speed)
+    except (StudyError, SweepMismatch) as exc:
+        return usage(str(exc))
+    except KeyboardInterrupt:
+        print(f"bipgait sweep: interrupted; every settled speed is kept in {study.out}: run the same "
+              "command again to solve the rest", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    reasons = {}
+    for r in outcome.rows:
+        if not r["verified"]:
+            reasons[r["failure_reason"]] = reasons.get(r["failure_reason"], 0) + 1
+    print(f"sweep of {len(study.variants)} variants x {len(study.speeds)} speeds: {outcome.verified} of "
+          f"{len(outcome.rows)} verified" + "".join(f", {n} {k}" for k, n in sorted(reasons.items()))
+          + f"; solved {outcome.solved} this run in {outcome.wall_time_s:.1f} s; wrote {study.out}")
+    return EXIT_FAILED if outcome.task_failures else EXIT_OK
+
+
 # --- bipgait replay ----------------------------------------------------------------
 def add_replay_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
@@ -270,6 +367,7 @@ def run_replay(args: argparse.Namespace) -> int:
 SUBCOMMANDS = [
     add_solve_parser,
     add_atlas_parser,
+    add_sweep_parser,
     add_request_parser,
     add_replay_parser,
 ]

@@ -3,7 +3,7 @@
 # (installed copy: <venv>/share/bipgait_ros/config/bipgait_node.yaml). The top key is
 # the node's name; rename it if you rename the node (or use /** for any node).
 # Read-only (fixed at start-up): robot_file, cache_dir, bag_dir, knots_ds, knots_ss,
-# max_iter, solver_workers, prewarm_speeds. The others may be changed while it runs.
+# max_iter, solver_workers, prewarm_speeds, seed_dir. The others may be changed while it runs.
 bipgait:
   ros__parameters:
     min_speed: 0.1          # m/s, slowest speed served
@@ -19,5 +19,7 @@ bipgait:
     knots_ds: 5             # spline knots, double-support phase
     knots_ss: 9             # spline knots, single-support phase
     max_iter: 3000          # IPOPT iteration limit (as `bipgait solve`)
+    seed_dir: ""            # a `bipgait sweep --out` directory: its verified gaits of this
+                            # robot_file (same hash) seed the cache (docs/SWEEP.md)
     solver_workers: 1       # solver processes; each builds its solver once (3-4 s) and keeps it
     # prewarm_speeds: [0.4, 0.8]   # m/s solved in the background at start-up (omit for none)

@@ -139,3 +139,17 @@ def read_solution(path: Path, model_sha256: str, options: GaitOptions) -> GaitSo
     if not (math.isfinite(speed) and speed > 0 and all(np.all(np.isfinite(v)) for v in (z, *lam.values()))):
         raise SolutionFileError(f"{path}: holds non-finite values")
     return GaitSolution(speed, z, report, stored, str(data.get("initial_guess", "")), **lam)
+
+
+def write_gait_directory(out: Path, result, model_sha256: str, plots: bool = True) -> None:
+    """What ``bipgait solve`` writes for a verified gait (a ``GaitResult``): solution.json,
+    samples.csv, the three plots, and gait.json last (its presence means the rest is there)."""
+    from bipgait_ros.export.plots import write_plots  # plots imports this module
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_solution(out / "solution.json", result.solution, model_sha256)
+    write_samples_csv(out / "samples.csv", result.cycle)
+    if plots:
+        write_plots(result.cycle, out)
+    write_gait_json(out / "gait.json", result.cycle, result.solution)

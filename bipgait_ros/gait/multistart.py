@@ -31,12 +31,17 @@ def _init_worker(robot_file: str, options: GaitOptions) -> None:
     _worker_solver = GaitSolver(load_robot(robot_file), options)
 
 
-def _solve_one(speed: float, shape: GuessShape):
-    """One cold solve in a worker: (shape, GaitResult or None, failure text)."""
+def _solve_shape(solver: GaitSolver, speed: float, shape: GuessShape):
+    """One cold solve: (shape, GaitResult or None, failure text)."""
     try:
-        return shape, solve_and_verify(_worker_solver, speed, shape=shape), ""
+        return shape, solve_and_verify(solver, speed, shape=shape), ""
     except GaitFailure as exc:
         return shape, None, f"{exc.reason}: {exc}"
+
+
+def _solve_one(speed: float, shape: GuessShape):
+    """One cold solve in a worker process."""
+    return _solve_shape(_worker_solver, speed, shape)
 
 
 def guess_grid(step_lengths=DEFAULT_STEP_LENGTHS, ds_shares=DEFAULT_DS_SHARES) -> list[GuessShape]:
@@ -48,20 +53,31 @@ def multistart(robot_file: str, options: GaitOptions, speed: float, shapes: list
     """Solve from every shape; return (best verified result or None, one row per start)."""
     workers = max(1, min(workers or os.cpu_count() or 1, len(shapes)))
     ctx = mp.get_context("spawn")
-    rows, best = [], None
     with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                              initargs=(str(robot_file), options)) as pool:
-        for shape, result, failure in pool.map(_solve_one, [speed] * len(shapes), shapes):
-            row = {"guess": asdict(shape), "verified": result is not None}
-            if result is None:
-                row["failure"] = failure
-            else:
-                f, rep = result.cycle.figures, result.solution.report
-                row.update({k: f[k] for k in ("J", "step_length", "step_time", "ds_share", "energy_per_meter")})
-                row.update({"iterations": rep.iterations, "solve_time_s": rep.solve_time_s})
-                if best is None or f["J"] < best.cycle.figures["J"]:
-                    best = result
-            rows.append(row)
+        return _best_of(pool.map(_solve_one, [speed] * len(shapes), shapes))
+
+
+def multistart_in_process(solver: GaitSolver, speed: float,
+                          shapes: list[GuessShape]) -> tuple[GaitResult | None, list[dict]]:
+    """:func:`multistart` one start after the other with a solver already built (where
+    processes cannot be started, as in a Dask worker, or the cores are taken anyway)."""
+    return _best_of(_solve_shape(solver, speed, shape) for shape in shapes)
+
+
+def _best_of(outcomes) -> tuple[GaitResult | None, list[dict]]:
+    rows, best = [], None
+    for shape, result, failure in outcomes:
+        row = {"guess": asdict(shape), "verified": result is not None}
+        if result is None:
+            row["failure"] = failure
+        else:
+            f, rep = result.cycle.figures, result.solution.report
+            row.update({k: f[k] for k in ("J", "step_length", "step_time", "ds_share", "energy_per_meter")})
+            row.update({"iterations": rep.iterations, "solve_time_s": rep.solve_time_s})
+            if best is None or f["J"] < best.cycle.figures["J"]:
+                best = result
+        rows.append(row)
     return best, rows
 
 

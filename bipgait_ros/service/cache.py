@@ -75,21 +75,22 @@ def make_key(speed: float, model_sha256: str, options) -> CacheKey:
     return CacheKey(speed_mm(speed), model_sha256, options_hash(options))
 
 
-def entry_text(key: CacheKey, solution, cycle) -> str:
-    """The JSON of a cache file: solution.json's fields, the key, the gait.json summary."""
+def entry_text(key: CacheKey, solution, cycle=None, summary: dict | None = None) -> str:
+    """The JSON of a cache file: solution.json's fields, the key, the gait.json summary
+    (of ``cycle``, or ``summary`` when it is at hand without one, as a sweep's gait.json)."""
     data = {
         "format": FORMAT,
         "key": {"mm_per_s": key.mm_per_s, "model_sha256": key.model_sha256,
                 "options_sha256": key.options_sha256},
         **solution_record(solution, key.model_sha256),
-        "summary": gait_summary(cycle, solution),
+        "summary": summary if summary is not None else gait_summary(cycle, solution),
     }
     return json.dumps(data) + "\n"
 
 
-def write_entry(cache_dir: Path, key: CacheKey, solution, cycle) -> Path:
+def write_entry(cache_dir: Path, key: CacheKey, solution, cycle=None, summary: dict | None = None) -> Path:
     path = Path(cache_dir) / key.file_name
-    atomic_write_text(path, entry_text(key, solution, cycle))
+    atomic_write_text(path, entry_text(key, solution, cycle, summary))
     return path
 
 

@@ -121,6 +121,10 @@ class GaitService:
         self.bag_dir = self.settings.resolved_bag_dir()
         self.cache_dir_error = self._ensure_dir(self.cache_dir, "cache")
         self.bag_dir_error = self._ensure_dir(self.bag_dir, "bag")
+        if self.settings.seed_dir and not self.cache_dir_error:
+            from bipgait_ros.studies.seed import seed_cache
+
+            seed_cache(self.settings.seed_dir, self.robot, self.options, self.cache_dir, self._log)
         self._disk: dict[int, Path] = cachemod.scan(self.cache_dir, self._digest)
         self.stats = {"solves": 0, "cache_hits": 0, "disk_loads": 0, "corrupt_entries": 0,
                       "joined": 0, "failures": 0}

@@ -54,11 +54,12 @@ class ServiceSettings:
     prewarm_speeds: tuple = ()
     stream_on_success: bool = True
     bag_periods: int = 1
+    seed_dir: str = ""  # a `bipgait sweep` output: its gaits of this robot file seed the cache
 
     # Parameters that define the solver, files or worker processes: fixed at start-up
     # (ROS read_only); the others may change while the node runs.
     READ_ONLY = ("robot_file", "cache_dir", "bag_dir", "knots_ds", "knots_ss", "max_iter",
-                 "solver_workers", "prewarm_speeds")
+                 "solver_workers", "prewarm_speeds", "seed_dir")
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
