@@ -276,7 +276,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     from bipgait_ros.studies.store import SweepMismatch, gait_dir_name
 
     try:
-        from bipgait_ros.studies.sweep import dashboard_link, dask_client, plan_study, run_study
+        from bipgait_ros.studies.sweep import dashboard_link, dask_client, plan_study, prepare, run_study
         from bipgait_ros.studies.variants import StudyError
     except ImportError as exc:
         print(f"bipgait sweep: needs the sweep extra (dask, distributed, pandas, pyarrow): {exc}; "
@@ -308,11 +308,14 @@ def run_sweep(args: argparse.Namespace) -> int:
             return usage(f"--{name.replace('_', '-')} {value}: must be one of the --speeds "
                          f"({', '.join(f'{v:g}' for v in study.speeds)})")
     try:
-        with dask_client(args.scheduler, args.workers) as client:
-            link = dashboard_link(client)
-            print(f"bipgait sweep: Dask dashboard at {link}" if link else
-                  "bipgait sweep: no Dask dashboard (bokeh missing on the scheduler)", file=sys.stderr)
-            outcome = run_study(study, client, heatmap_speed=args.heatmap_speed)
+        if not prepare(study):  # all settled: no cluster to start
+            outcome = run_study(study, None, heatmap_speed=args.heatmap_speed)
+        else:
+            with dask_client(args.scheduler, args.workers) as client:
+                link = dashboard_link(client)
+                print(f"bipgait sweep: Dask dashboard at {link}" if link else
+                      "bipgait sweep: no Dask dashboard (bokeh missing on the scheduler)", file=sys.stderr)
+                outcome = run_study(study, client, heatmap_speed=args.heatmap_speed)
     except (StudyError, SweepMismatch) as exc:
         return usage(str(exc))
     except KeyboardInterrupt:

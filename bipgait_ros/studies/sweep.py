@@ -296,24 +296,38 @@ def _record_task_failure(study: Study, variant: Variant, exc: BaseException) -> 
 
 def run_study(study: Study, client, progress: Progress | None = None, heatmap_speed: float | None = None,
               on_task_done=None) -> SweepOutcome:
-    """Run the study's missing speeds on ``client`` (a ``distributed.Client``) and write
-    sweep.parquet and the plots; a KeyboardInterrupt leaves every settled speed on disk."""
+    """Run the study's missing speeds on ``client`` (a ``distributed.Client``; None will
+    do when :func:`prepare` found nothing to solve) and write sweep.parquet and the plots;
+    a KeyboardInterrupt leaves every settled speed on disk."""
     from distributed import as_completed
 
     started = time.perf_counter()
     progress = progress or Progress(study)
     todo = prepare(study)
+    if todo and client is None:
+        raise ValueError(f"{len(todo)} variants have speeds to solve: run_study needs a Dask client")
     outcome = SweepOutcome(rows=[])
     progress.say(f"sweep: {len(study.variants)} variants x {len(study.speeds)} speeds; "
                  f"{len(todo)} variants with speeds to solve, {len(study.variants) - len(todo)} complete",
                  always=True)
-    client.subscribe_topic(EVENT_TOPIC, progress.event)
+    if todo:
+        client.subscribe_topic(EVENT_TOPIC, progress.event)
     try:
+        # No more tasks in flight than the cluster has threads: a worker then holds only
+        # the task it runs, and its death fails no variant queued behind it.
+        waiting = [(variant, 1) for variant in todo]
         attempts = {}
-        for variant in todo:
-            attempts[_submit(client, study, variant, 1)] = (variant, 1)
-        outcome.submitted = len(attempts)
-        queue = as_completed(list(attempts))
+        queue = as_completed()
+
+        def fill():
+            while waiting and len(attempts) < max(1, sum(client.nthreads().values())):
+                variant, attempt = waiting.pop(0)
+                future = _submit(client, study, variant, attempt)
+                attempts[future] = (variant, attempt)
+                queue.add(future)
+                outcome.submitted += 1
+
+        fill()
         for future in queue:
             variant, attempt = attempts.pop(future)
             try:
@@ -322,15 +336,15 @@ def run_study(study: Study, client, progress: Progress | None = None, heatmap_sp
                 if attempt == 1:
                     progress.say(f"  {variant.name}: task failed ({type(exc).__name__}: {exc}); retrying once",
                                  always=True)
-                    retry = _submit(client, study, variant, 2)
-                    attempts[retry] = (variant, 2)
-                    queue.add(retry)
+                    waiting.insert(0, (variant, 2))
                 else:
                     n = _record_task_failure(study, variant, exc)
                     outcome.task_failures.append(f"{variant.name}: {type(exc).__name__}: {exc}")
                     progress.say(f"  {variant.name}: task failed again; {n} speeds recorded as "
                                  f"{store.TASK_FAILED}", always=True)
+                fill()
                 continue
+            fill()
             outcome.solved += summary["solved"]
             progress.say(f"variant {variant.name} done on {summary['worker']}: solved {summary['solved']} "
                          f"({summary['verified']} verified), {summary['skipped']} from earlier runs")
@@ -339,8 +353,9 @@ def run_study(study: Study, client, progress: Progress | None = None, heatmap_sp
             if on_task_done is not None:
                 on_task_done(summary)
     finally:
-        with contextlib.suppress(Exception):
-            client.unsubscribe_topic(EVENT_TOPIC)
+        if todo:
+            with contextlib.suppress(Exception):
+                client.unsubscribe_topic(EVENT_TOPIC)
         outcome.rows = store.table_rows(study.out, study.variants, study.speeds)
         store.write_table(study.out / store.TABLE_FILE, outcome.rows)
         outcome.wall_time_s = time.perf_counter() - started
