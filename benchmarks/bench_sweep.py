@@ -16,6 +16,7 @@ overhead (issue 15's benchmark). Not a test.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import json
 import os
@@ -73,6 +74,7 @@ def main() -> int:
     p.add_argument("--noop-tasks", type=int, default=200)
     p.add_argument("--round-trips", type=int, default=20)
     p.add_argument("--out", help="write the figures to this JSON file too")
+    p.add_argument("--keep", help="write the sweeps under this directory (default: a temporary one)")
     args = p.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     vary = args.vary or ["limits.torque.knee=150,400", "ground.friction=0.5,0.7"]
@@ -94,7 +96,7 @@ def main() -> int:
         "overhead": scheduling_overhead(2, args.noop_tasks, args.round_trips),
     }
     print(json.dumps(result["overhead"]), flush=True)
-    with tempfile.TemporaryDirectory(prefix="bench_sweep_") as tmp:
+    with (contextlib.nullcontext(args.keep) if args.keep else tempfile.TemporaryDirectory(prefix="bench_sweep_")) as tmp:
         result["sweeps"] = []
         for workers in (1, 2):
             run = timed_sweep(workers, vary, args.speeds, options, Path(tmp))

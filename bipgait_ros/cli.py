@@ -301,6 +301,8 @@ def run_sweep(args: argparse.Namespace) -> int:
                            multistart=not args.no_multistart)
     except StudyError as exc:
         return usage(str(exc))
+    if args.heatmap_speed is not None and len(study.varies) < 2:
+        return usage("--heatmap-speed: the heat map is drawn over two varied fields; give two --vary")
     listed = {gait_dir_name(v) for v in study.speeds}
     for name in ("start_speed", "heatmap_speed"):
         value = getattr(args, name)

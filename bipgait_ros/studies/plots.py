@@ -55,7 +55,8 @@ def speed_figure(rows: list[dict], paths: list[str]) -> Figure:
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.4)
     axes[-1].set_xlabel("walking speed (m/s)")
-    axes[0].legend(fontsize=7, ncol=2)
+    if axes[0].lines:
+        axes[0].legend(fontsize=7, ncol=2)
     n_ok, n = sum(bool(r["verified"]) for r in rows), len(rows)
     fig.suptitle(f"Design study: {len(variants)} variants, {n_ok} of {n} (variant, speed) verified")
     return fig

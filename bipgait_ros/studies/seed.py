@@ -55,8 +55,10 @@ def seed_table(sweep_dir: str | Path, robot_file: str | Path,
 
     robot = load_robot(robot_file)
     if options is None:
-        stored = json.loads((Path(sweep_dir) / store.SWEEP_FILE).read_text())["options"]
-        options = GaitOptions(**stored)
+        try:
+            options = GaitOptions(**json.loads((Path(sweep_dir) / store.SWEEP_FILE).read_text())["options"])
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise SeedError(f"{sweep_dir}: not a readable sweep output ({exc})") from None
     return verified_gaits(sweep_dir, robot.source_sha256, options)
 
 
