@@ -39,8 +39,9 @@ def speed_figure(rows: list[dict], paths: list[str]) -> Figure:
     fig = Figure(figsize=(10, 13), constrained_layout=True)
     axes = fig.subplots(len(panels), 1, sharex=True)
     variants = list(dict.fromkeys(r["variant"] for r in rows))
-    colours = [f"C{k % 10}" for k in range(len(variants))]
-    for variant, colour in zip(variants, colours):
+    # colour, marker and dash all vary, so that variants with the same optimum stay visible
+    styles = [(f"C{k % 10}", "osD^v<>ph*"[k % 10], ("-", "--", ":", "-.")[k % 4]) for k in range(len(variants))]
+    for variant, (colour, marker, dash) in zip(variants, styles):
         ok = sorted((r for r in rows if r["variant"] == variant and r["verified"]), key=lambda r: r["speed"])
         if not ok:
             continue
@@ -50,7 +51,7 @@ def speed_figure(rows: list[dict], paths: list[str]) -> Figure:
             peaks = next(((a, b) for j, a, b in JOINT_PEAKS if j == key), None)
             values = ([max(r[f"peak_torque.{peaks[0]}"], r[f"peak_torque.{peaks[1]}"]) for r in ok]
                       if peaks else [r[key] for r in ok])
-            ax.plot(speeds, values, "o-", color=colour, ms=3, label=label)
+            ax.plot(speeds, values, linestyle=dash, marker=marker, color=colour, ms=4, label=label)
     for ax, (_, ylabel) in zip(axes, panels):
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.4)

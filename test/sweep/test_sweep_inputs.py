@@ -83,3 +83,25 @@ def test_the_command_line_exits_2_with_the_message(tmp_path):
                           capture_output=True, text=True, env=env, timeout=120)
     assert done.returncode == 2 and "--heatmap-speed 1.3: must be one of the --speeds (0.9, 1)" in done.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_progress_is_a_line_per_settled_speed_on_a_terminal_and_quiet_otherwise(tmp_path):
+    import io
+
+    from bipgait_ros.studies.sweep import Progress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    study = _plan(tmp_path, ["links.trunk.mass=60,70"])
+    event = (0.0, {"variant": "links.trunk.mass=60", "speed": 0.9, "verified": True, "failure": "",
+                   "solve_time_s": 2.25, "settled": 1, "total": 2, "worker": "tcp://127.0.0.1:4000"})
+    tty, pipe = Terminal(), io.StringIO()
+    for stream in (tty, pipe):
+        progress = Progress(study, stream)
+        progress.event(event)
+        progress.say("summary", always=True)
+    assert tty.getvalue() == ("  links.trunk.mass=60: 0.900 m/s verified, 2.2 s [1/2 of this variant] "
+                              "on tcp://127.0.0.1:4000\nsummary\n")
+    assert pipe.getvalue() == "summary\n"
