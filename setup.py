@@ -1,9 +1,29 @@
 """ament_python package bipgait_ros (pip install . or colcon build)."""
+import os
+import sys
 from glob import glob
 
 from setuptools import find_packages, setup
 
 package_name = "bipgait_ros"
+
+
+def generated_urdf() -> str:
+    """build/urdf/bip.urdf, generated from config/bip.yaml at install time (the URDF is
+    never a copied file; test/ros/test_packaging.py checks the installed one)."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    sys.path.insert(0, here)
+    try:
+        from bipgait_ros.export.urdf import URDF_FILE, urdf_xml
+        from bipgait_ros.model.robot import load_robot
+
+        path = os.path.join("build", "urdf", URDF_FILE)
+        os.makedirs(os.path.join(here, "build", "urdf"), exist_ok=True)
+        with open(os.path.join(here, path), "w", encoding="utf-8") as f:
+            f.write(urdf_xml(load_robot(os.path.join(here, "config", "bip.yaml"))))
+        return path
+    finally:
+        sys.path.remove(here)
 
 setup(
     name=package_name,
@@ -23,6 +43,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", sorted(glob("config/*.yaml"))),
+        ("share/" + package_name + "/urdf", [generated_urdf()]),
     ],
     install_requires=["setuptools"],
     zip_safe=False,

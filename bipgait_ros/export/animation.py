@@ -44,16 +44,13 @@ from PIL import Image
 
 from bipgait_ros.export.files import atomic_write
 from bipgait_ros.export.plots import LEG_COLOURS, TRUNK_COLOUR, body_points, two_step_period
+from bipgait_ros.export.scene import ARROW_M_PER_WEIGHT, MIN_ARROW_FORCE
 from bipgait_ros.gait.cycle import DOUBLE_SUPPORT, SINGLE_SUPPORT, GaitCycle
 from bipgait_ros.gait.phases import obstacle_height
 from bipgait_ros.model.robot import RobotParams
 
 ANIMATION_FILE = "animation.gif"
 DEFAULT_FPS = 25
-ARROW_M_PER_WEIGHT = 0.4
-"""Force arrow length (m) for a force equal to the robot's weight."""
-MIN_ARROW_FORCE = 1.0
-"""Forces below this (N) draw no arrow (a foot in the air)."""
 PHASE_NAMES = {DOUBLE_SUPPORT: "double support", SINGLE_SUPPORT: "single support"}
 FORCE_COLOUR = "tab:green"
 # Line styles of successive walkers: the first drawn solid, the others lighter, dashed.

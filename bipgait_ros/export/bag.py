@@ -16,12 +16,22 @@ topic                      type                                offered QoS
 ``~/r_foot_wrench``        geometry_msgs/msg/WrenchStamped     reliable, volatile, 10
 ``~/base_odom``            nav_msgs/msg/Odometry               reliable, volatile, 10
 ``~/trajectory``           trajectory_msgs/msg/JointTrajectory reliable, transient_local, 1
+``~/robot_description``    std_msgs/msg/String                 reliable, transient_local, 1
+``~/markers``              visualization_msgs/msg/MarkerArray  reliable, volatile, 10
+``/tf``                    tf2_msgs/msg/TFMessage              reliable, volatile, 10
+``/tf_static``             tf2_msgs/msg/TFMessage              reliable, transient_local, 1
 =========================  ==================================  ==========================
+
+``/tf`` and ``/tf_static`` are absolute (tf2's names, whatever the namespace). The
+visual topics (export/scene.py, export/urdf.py) let a 3D view (Foxglove, RViz) show
+the robot from the bag alone: the URDF of the period's robot, its TF tree (odom ->
+base_link from the base pose, the joints, the fixed soles) and the markers.
 
 The streamed topics hold one message per stream sample t_k = k / rate over
 [0, n_periods P) (half-open, so a looped replay is seamless); ``~/trajectory`` holds
 one message, the whole period (one point per sample of the ``trajectory`` period
-passed, by default the period's own grid), stamped at the start time. Every message's
+passed, by default the period's own grid), stamped at the start time, and so do the
+other latched topics (``~/robot_description``, ``/tf_static``). Every message's
 log time (and publish time) equals its header stamp: start_time_ns + round(t_k 1e9).
 
 What the MCAP file carries, as rosbag2's own MCAP storage plugin writes it:
@@ -80,6 +90,8 @@ from bipgait_ros.export.ros_convention import (
     stream_times,
     wrench_msg,
 )
+from bipgait_ros.export.scene import Scene, robot_description_msg
+from bipgait_ros.model.robot import RobotParams
 
 DEFAULT_NAMESPACE = "/bipgait"
 DEFAULT_RATE_HZ = 200.0
@@ -94,9 +106,13 @@ TOPIC_TYPES = {
     "r_foot_wrench": "geometry_msgs/msg/WrenchStamped",
     "base_odom": "nav_msgs/msg/Odometry",
     "trajectory": "trajectory_msgs/msg/JointTrajectory",
+    "robot_description": "std_msgs/msg/String",
+    "markers": "visualization_msgs/msg/MarkerArray",
+    "/tf": "tf2_msgs/msg/TFMessage",
+    "/tf_static": "tf2_msgs/msg/TFMessage",
 }
-STREAM_TOPICS = ("joint_states", "l_foot_wrench", "r_foot_wrench", "base_odom")
-LATCHED_TOPICS = ("trajectory",)
+STREAM_TOPICS = ("joint_states", "l_foot_wrench", "r_foot_wrench", "base_odom", "markers", "/tf")
+LATCHED_TOPICS = ("trajectory", "robot_description", "/tf_static")
 
 # RMW_DURATION_INFINITE as rosbag2 (Jazzy) records it for the default QoS durations.
 _INFINITE = {"sec": 9223372036, "nsec": 854775807}
@@ -257,6 +273,9 @@ def validate_bag_name(name: str) -> str:
 
 
 def topic_name(namespace: str, suffix: str) -> str:
+    """``<namespace>/<suffix>``; an absolute suffix (``/tf``) stays as it is."""
+    if suffix.startswith("/"):
+        return suffix
     ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
     return f"{ns}/{suffix}"
 
@@ -345,6 +364,7 @@ def write_gait_bag(
     custom_data: dict | None = None,
     compress: bool = False,
     trajectory: RosPeriod | None = None,
+    robot: RobotParams | None = None,
 ) -> Path:
     """Record ``n_periods`` periods of the gait, streamed at ``rate_hz``, as a rosbag2 bag
     ``<parent_dir>/<name>`` and return its path.
@@ -357,10 +377,17 @@ def write_gait_bag(
     default). ``trajectory``: the period the one ``trajectory`` message carries, one
     point per sample (default ``period`` itself; the server passes
     :func:`ros_convention.trajectory_period`, the same as its answers' trajectory).
+    ``robot``: the robot drawn by robot_description, TF and markers (default the
+    period's own, ``period.robot``).
     Raises ValueError for a bad name or arguments, FileExistsError when the
     bag exists already; leaves nothing behind on failure.
     """
     validate_bag_name(name)
+    robot = robot if robot is not None else period.robot
+    if robot is None:
+        raise ValueError("the period carries no robot (make it with ros_period_from_cycle) "
+                         "and none was given: robot_description, TF and markers need it")
+    scene = Scene(robot)
     parent = Path(parent_dir)
     if not parent.is_dir():
         raise FileNotFoundError(f"bag parent directory {parent} does not exist")
@@ -426,11 +453,15 @@ def write_gait_bag(
             put("trajectory", joint_trajectory_msg(trajectory if trajectory is not None
                                                    else period, stamp_ns=start_time_ns),
                 start_time_ns, 0)
+            put("robot_description", robot_description_msg(robot), start_time_ns, 0)
+            put("/tf_static", scene.tf_static_msg(start_time_ns), start_time_ns, 0)
             for i, stamp in enumerate(stamps):
                 put("joint_states", joint_state_msg(stream, i, stamp), stamp, i)
                 put("l_foot_wrench", wrench_msg(stream, i, stamp, "l"), stamp, i)
                 put("r_foot_wrench", wrench_msg(stream, i, stamp, "r"), stamp, i)
                 put("base_odom", odometry_msg(stream, i, stamp), stamp, i)
+                put("/tf", scene.tf_msg(stream, i, stamp), stamp, i)
+                put("markers", scene.markers_msg(stream, i, stamp), stamp, i)
             writer.add_metadata("rosbag2", {"serialized_metadata": _dump_yaml(meta)})
             writer.finish()
             f.flush()

@@ -88,6 +88,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from bipgait_ros.gait.cycle import DOUBLE_SUPPORT, SINGLE_SUPPORT, GaitCycle
+from bipgait_ros.model.robot import RobotParams
 
 JOINT_NAMES = (
     "l_hip_pitch", "l_knee_pitch", "l_ankle_pitch",
@@ -135,6 +136,8 @@ class RosPeriod:
     ``l_contact``, ``r_contact``: (M,) bool, the foot touches the ground.
     ``step_index``: (M,) int, 0 for the first step (right leg stance), 1 for the second.
     ``phase``: (M,) int, DOUBLE_SUPPORT or SINGLE_SUPPORT of the cycle.
+    ``robot``: the robot the gait was solved for (its URDF, TF and markers are drawn from
+    it), or None.
     """
 
     t: np.ndarray
@@ -156,6 +159,7 @@ class RosPeriod:
     step_time: float
     speed: float
     joint_names: tuple[str, ...] = JOINT_NAMES
+    robot: RobotParams | None = None
 
     @property
     def period(self) -> float:
@@ -169,7 +173,7 @@ class RosPeriod:
 
 _ARRAY_FIELDS = tuple(
     f.name for f in fields(RosPeriod)
-    if f.name not in ("step_length", "step_time", "speed", "joint_names")
+    if f.name not in ("step_length", "step_time", "speed", "joint_names", "robot")
 )
 # Fields that are sampled by nearest node rather than interpolated.
 _DISCRETE_FIELDS = ("l_contact", "r_contact", "step_index", "phase")
@@ -330,6 +334,7 @@ def ros_period_from_cycle(cycle: GaitCycle) -> RosPeriod:
         step_length=float(cycle.step_length),
         step_time=step_time,
         speed=float(cycle.speed),
+        robot=cycle.robot,
     )
 
 
@@ -403,6 +408,7 @@ def sample(period: RosPeriod, times, *, loop: bool = True) -> RosPeriod:
         step_time=period.step_time,
         speed=period.speed,
         joint_names=period.joint_names,
+        robot=period.robot,
     )
 
 

@@ -4,6 +4,8 @@ Built from a sampled :class:`~bipgait_ros.export.ros_convention.RosPeriod` (one 
 index at a time, like ``joint_state_msg``) as plain dicts in the messages' own layout,
 so that the bag writer and the node's streamer publish the same content:
 
+* :func:`robot_description_msg` (std_msgs/String, latched): the URDF
+  (:func:`urdf.urdf_xml`) of the period's robot.
 * :meth:`Scene.tf_msg` (tf2_msgs/TFMessage on ``/tf``): ``odom -> base_link`` from the
   base pose (the same pose as the odometry) and the six pitch joints
   (``base_link -> l_thigh -> l_shin -> l_foot``, the same for r_), each a pitch about
@@ -35,13 +37,16 @@ import math
 
 import numpy as np
 
-from bipgait_ros.export.animation import ARROW_M_PER_WEIGHT, MIN_ARROW_FORCE
 from bipgait_ros.export.ros_convention import (BASE_FRAME, JOINT_NAMES, ODOM_FRAME, RosPeriod,
                                                time_msg)
-from bipgait_ros.export.urdf import COLOURS, RobotTree, robot_tree
+from bipgait_ros.export.urdf import COLOURS, RobotTree, robot_tree, urdf_xml
 from bipgait_ros.gait.phases import obstacle_height
 from bipgait_ros.model.robot import RobotParams
 
+ARROW_M_PER_WEIGHT = 0.4
+"""Force arrow length (m) for a force equal to the robot's weight (markers, animation)."""
+MIN_ARROW_FORCE = 1.0
+"""Forces below this (N) draw no arrow (a foot in the air)."""
 MARKER_NAMESPACES = ("stick", "ground_force", "virtual_obstacle", "com")
 CONTACT_POINTS = ("l_heel", "l_toe", "r_heel", "r_toe")
 """Frames of the force arrows, in the order of their marker ids."""
@@ -195,6 +200,11 @@ class Scene:
         return np.column_stack([x + offset, np.zeros(samples), y])
 
 
+def robot_description_msg(robot: RobotParams) -> dict:
+    """std_msgs/String of the robot's URDF, as robot_state_publisher publishes it."""
+    return {"data": urdf_xml(robot)}
+
+
 # --------------------------------------------------------------------------- inverse
 def split_wrench(wrench: np.ndarray, robot: RobotParams) -> tuple[np.ndarray, np.ndarray]:
     """Heel and toe forces (N, 2) = (along the sole, normal) in the sole frame from sole
@@ -245,5 +255,5 @@ def paper_forces(q: np.ndarray, l_wrench: np.ndarray, r_wrench: np.ndarray,
     return out
 
 
-__all__ = ["Scene", "MARKER_NAMESPACES", "CONTACT_POINTS", "MARKERS_PER_MESSAGE",
+__all__ = ["Scene", "robot_description_msg", "MARKER_NAMESPACES", "CONTACT_POINTS", "MARKERS_PER_MESSAGE",
            "pitch_matrix", "split_wrench", "paper_q", "paper_forces"]
