@@ -4,10 +4,13 @@
 #            from PyPI, numpy, scipy, casadi, ...), the interface package
 #            bipgait_interfaces built with CMake into it, and this project installed
 #            into it (pip install ., so that its ament index and config files land).
-#   build/   CMake build folder of bipgait_interfaces, setuptools' build folder, logs.
+#   build/   CMake build folders of bipgait_interfaces and (where no tf2_msgs is
+#            importable) third_party/tf2_msgs, setuptools' build folder, logs.
+#   tools/foxglove/node_modules/   Foxglove's MCAP/ROS 2 libraries (npm ci), for a test.
 # Fast on re-run: the pip install of the dependencies runs only when the pins of
 # requirements.txt changed, the interface build only when bipgait_interfaces/ (or the
-# pins) changed; the project is reinstalled every time. Writes nothing outside the repo but pip's download cache.
+# pins) changed; the project is reinstalled every time. Writes nothing outside the repo but
+# pip's and npm's download caches.
 # No sudo, nothing to source afterwards. See docs/SETUP.md.
 set -euo pipefail
 
@@ -142,6 +145,23 @@ else
   say "bipgait_interfaces built and installed ($((SECONDS - t)) s)"
 fi
 
+# --- 3c. Foxglove's TypeScript libraries (only when the npm lock changed) -------------
+# test/export/test_foxglove_bag.py decodes the bags with them (tools/foxglove, pinned by
+# its package-lock.json, installed into tools/foxglove/node_modules, git-ignored).
+fox="$repo/tools/foxglove"
+fox_stamp="$fox/node_modules/.bipgait-package-lock.sha256"
+fox_hash="$(hash_of "$fox/package.json" "$fox/package-lock.json")"
+if ! command -v npm >/dev/null 2>&1; then
+  say "npm not found: skipping tools/foxglove (the Foxglove bag test needs Node.js >= 18 and npm)"
+elif [ "$(cat "$fox_stamp" 2>/dev/null || true)" = "$fox_hash" ]; then
+  say "Foxglove libraries up to date (tools/foxglove)"
+else
+  t=$SECONDS
+  run npm-ci npm ci --prefix "$fox" --no-audit --no-fund
+  echo "$fox_hash" >"$fox_stamp"
+  say "Foxglove libraries installed with npm ci ($((SECONDS - t)) s)"
+fi
+
 # --- 4. this project (always: it changes) ----------------------------------------------
 t=$SECONDS
 # setuptools builds in the tree (build/lib); clear it so that removed modules do not
@@ -151,7 +171,8 @@ run pip-project "$venv/bin/pip" install --no-input --progress-bar off --no-deps 
   --no-build-isolation --force-reinstall .
 rm -rf ./*.egg-info
 for f in bin/bipgait_node bin/bipgait share/ament_index/resource_index/packages/bipgait_ros \
-         share/bipgait_ros/package.xml share/bipgait_ros/config/bipgait_node.yaml; do
+         share/bipgait_ros/package.xml share/bipgait_ros/config/bipgait_node.yaml \
+         share/bipgait_ros/urdf/bip.urdf; do
   [ -e "$venv/$f" ] || die "installing the project did not create .venv/$f"
 done
 say "bipgait_ros installed ($((SECONDS - t)) s)"
