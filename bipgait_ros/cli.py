@@ -79,7 +79,7 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
         help="compute the optimal periodic step at a speed and write it to a directory",
         description="Solve the paper's parametric optimisation at one speed (cold start, "
         "or warm from an earlier output directory), verify it on a 1 kHz grid and write "
-        "gait.json, samples.csv and solution.json into --out. Exit 0 on a verified "
+        "gait.json, samples.csv, solution.json, the plots and animation.gif into --out. Exit 0 on a verified "
         "optimum; otherwise a message naming the reason and a non-zero exit "
         "(2 out of range, 4 infeasible, 5 solver failure, 6 verification failed).")
     p.add_argument("--speed", type=float, required=True, help="walking speed V, m/s")
@@ -109,6 +109,7 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
 def run_solve(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from bipgait_ros.export.animation import write_gait_animation
     from bipgait_ros.export.files import (SolutionFileError, read_solution, write_gait_json,
                                           write_samples_csv, write_solution)
     from bipgait_ros.export.plots import write_plots
@@ -117,6 +118,7 @@ def run_solve(args: argparse.Namespace) -> int:
     from bipgait_ros.gait.slsqp import SlsqpSolver
     from bipgait_ros.gait.solve import GaitSolver
     from bipgait_ros.model.robot import RobotConfigError, load_robot
+    from bipgait_ros.progress import TerminalProgress
     from bipgait_ros.service.requests import InvalidRequest, check_speed
     from bipgait_ros.service.settings import packaged_robot_file
 
@@ -152,8 +154,13 @@ def run_solve(args: argparse.Namespace) -> int:
         from bipgait_ros.gait.multistart import guess_grid, multistart, spread
 
         robot_file = args.robot or packaged_robot_file()
-        print(f"multi-start at {speed} m/s over {len(guess_grid())} cold guesses", file=sys.stderr)
-        result, rows = multistart(robot_file, options, speed, guess_grid())
+        grid = guess_grid()
+        print(f"multi-start at {speed} m/s over {len(grid)} cold guesses", file=sys.stderr)
+        with TerminalProgress() as progress:
+            progress.set_task(f"multi-start at {speed} m/s", done=0, total=len(grid), unit="starts")
+            result, rows = multistart(robot_file, options, speed, grid, on_row=lambda row: (
+                progress.finished_one(f"start {row['guess']}: " + (
+                    f"J = {row['J']:.4g}" if row["verified"] else "no verified optimum"))))
         if result is None:
             return fail("solver_failure", "no start of the multi-start gave a verified optimum: "
                         + "; ".join(r["failure"] for r in rows))
@@ -163,7 +170,9 @@ def run_solve(args: argparse.Namespace) -> int:
         print(f"model set-up {solver.setup_time_s:.2f} s; solving {speed} m/s "
               f"({'warm from ' + args.warm_start if warm else 'cold start'})", file=sys.stderr)
         try:
-            result = solve_and_verify(solver, speed, warm_start=warm)
+            with TerminalProgress() as progress:
+                progress.set_task(f"{args.solver.upper()} at {speed} m/s")
+                result = solve_and_verify(solver, speed, warm_start=warm, on_progress=progress.solver)
         except GaitFailure as exc:
             if exc.cycle is not None:  # solved but not verified: keep the evidence, apart
                 write_gait_json(out / REJECTED_FILE, exc.cycle, exc.solution)
@@ -172,6 +181,7 @@ def run_solve(args: argparse.Namespace) -> int:
     write_gait_json(out / "gait.json", result.cycle, result.solution)
     write_samples_csv(out / "samples.csv", result.cycle)
     write_plots(result.cycle, out)
+    write_gait_animation(result.cycle, out)
     f, rep = result.cycle.figures, result.solution.report
     print(f"verified optimum at {speed} m/s: step {f['step_length']:.3f} m in {f['step_time']:.3f} s "
           f"(DS {100 * f['ds_share']:.1f} %), J = {f['J']:.1f}, {f['energy_per_meter']:.0f} J/m; "
@@ -205,6 +215,7 @@ def run_atlas(args: argparse.Namespace) -> int:
     from bipgait_ros.gait.nlp import GaitOptions
     from bipgait_ros.gait.solve import GaitSolver
     from bipgait_ros.model.robot import load_robot
+    from bipgait_ros.progress import TerminalProgress
     from bipgait_ros.service.settings import packaged_robot_file
 
     try:
@@ -217,7 +228,10 @@ def run_atlas(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     robot = load_robot(args.robot or packaged_robot_file())
     solver = GaitSolver(robot, GaitOptions(knots_ds=args.knots_ds, knots_ss=args.knots_ss))
-    atlas = sweep(solver, speeds, args.start_speed, log=lambda m: print(m, file=sys.stderr))
+    with TerminalProgress() as progress:
+        progress.set_task("atlas", done=0, total=len(speeds), unit="speeds")
+        atlas = sweep(solver, speeds, args.start_speed, log=progress.finished_one,
+                      on_progress=lambda v, p: progress.solver(p, task=f"{v:.3f} m/s"))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows = atlas.rows()
@@ -266,12 +280,95 @@ def run_replay(args: argparse.Namespace) -> int:
     return run(args.bag, rate=args.rate, loop=args.loop, delay_s=args.delay, args=args.ros_args)
 
 
+# --- bipgait urdf ------------------------------------------------------------------
+def add_urdf_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "urdf",
+        help="print the robot's URDF, generated from the robot file",
+        description="Print the URDF of the robot (generated from config/bip.yaml or --robot; "
+        "the same as the node's ~/robot_description and share/bipgait_ros/urdf/bip.urdf).")
+    p.add_argument("--robot", help="robot file (default: the packaged config/bip.yaml)")
+    p.add_argument("--no-root", action="store_true",
+                   help="leave out the odom link and its planar joint (base_link is the root, "
+                   "as robot_state_publisher expects)")
+    p.add_argument("--out", help="write to this file instead of printing")
+    p.set_defaults(handler=run_urdf)
+    return p
+
+
+def run_urdf(args: argparse.Namespace) -> int:
+    from bipgait_ros.export.urdf import urdf_xml, write_urdf
+    from bipgait_ros.model.robot import RobotConfigError, load_robot
+    from bipgait_ros.service.settings import packaged_robot_file
+
+    try:
+        robot = load_robot(args.robot or packaged_robot_file())
+    except (OSError, RobotConfigError) as exc:
+        print(f"bipgait urdf: cannot load the robot file: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if args.out:
+        write_urdf(args.out, robot, include_root=not args.no_root)
+    else:
+        sys.stdout.write(urdf_xml(robot, include_root=not args.no_root))
+    return EXIT_OK
+
+
+# --- bipgait animate ---------------------------------------------------------------
+def add_animate_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "animate",
+        help="make animation.gif from a `bipgait solve` directory or a gait bag",
+        description="Draw the robot walking in real time (stick figure, ground forces at heels "
+        "and toes, the ground and virtual obstacles, time and phase) into a GIF: one gait "
+        "period of a solve directory (default DIR/animation.gif), or every stream sample of a "
+        "rosbag2 gait bag (default <bag>.gif beside the bag).")
+    p.add_argument("source", help="a `bipgait solve` output directory, a bag directory or a .mcap")
+    p.add_argument("--out", help="GIF file to write")
+    p.add_argument("--fps", type=int, default=25, help="frames per second: 10, 20, 25 (default) or 50")
+    p.add_argument("--robot", help="robot file (default: the packaged config/bip.yaml)")
+    p.add_argument("--dpi", type=int, default=80, help="pixels per inch of the 8-inch-wide picture (default 80)")
+    p.set_defaults(handler=run_animate)
+    return p
+
+
+def run_animate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from bipgait_ros.export.animation import bag_walker, write_animation, write_gait_animation
+    from bipgait_ros.export.files import SolutionFileError, read_result_dir
+    from bipgait_ros.model.robot import RobotConfigError, load_robot
+    from bipgait_ros.service.settings import packaged_robot_file
+
+    try:
+        robot = load_robot(args.robot or packaged_robot_file())
+    except (OSError, RobotConfigError) as exc:
+        print(f"bipgait animate: cannot load the robot file: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    source = Path(args.source)
+    try:
+        if (source / "gait.json").is_file():
+            info = write_gait_animation(read_result_dir(source, robot), source, fps=args.fps,
+                                        dpi=args.dpi, path=args.out)
+        else:
+            walker, obstacles, title, duration = bag_walker(source, robot)
+            out = Path(args.out) if args.out else source.parent / (source.stem + ".gif")
+            info = write_animation(out, robot, [walker], fps=args.fps, duration=duration,
+                                   obstacles=obstacles, title=title, dpi=args.dpi)
+    except (OSError, ValueError, SolutionFileError) as exc:
+        print(f"bipgait animate: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    print(f"wrote {info.path}: {info.n_frames} frames, {info.duration_s:.2f} s in real time")
+    return EXIT_OK
+
+
 # --- registration ------------------------------------------------------------------
 SUBCOMMANDS = [
     add_solve_parser,
     add_atlas_parser,
     add_request_parser,
     add_replay_parser,
+    add_urdf_parser,
+    add_animate_parser,
 ]
 
 

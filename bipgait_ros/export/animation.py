@@ -315,21 +315,88 @@ def write_animation(path, robot: RobotParams, walkers: Sequence[Walker], *,
 
 
 def write_gait_animation(cycle: GaitCycle, out_dir, *, fps: int = DEFAULT_FPS,
-                         **kwargs) -> AnimationInfo:
-    """``animation.gif`` of one gait period (two steps) of a solved step in ``out_dir``:
-    the robot in real time, its ground forces, the virtual obstacles, time and phase."""
+                         path=None, **kwargs) -> AnimationInfo:
+    """``animation.gif`` of one gait period (two steps) of a solved step in ``out_dir``
+    (or at ``path``): the robot in real time, its ground forces, the virtual obstacles,
+    time and phase."""
     walker = walker_from_cycle(cycle)
     title = (f"BIP at {cycle.speed:.3f} m/s: step {cycle.step_length:.3f} m in "
              f"{cycle.step_time:.3f} s (DS {100 * cycle.t_ds / cycle.step_time:.1f} %), real time")
     kwargs.setdefault("title", title)
-    return write_animation(Path(out_dir) / ANIMATION_FILE, cycle.robot, [walker], fps=fps,
+    path = Path(out_dir) / ANIMATION_FILE if path is None else Path(path)
+    return write_animation(path, cycle.robot, [walker], fps=fps,
                            duration=2.0 * cycle.step_time,
                            obstacles=obstacle_polylines(cycle.robot, cycle.step_length, 2),
                            **kwargs)
 
 
+def bag_walker(bag, robot: RobotParams) -> tuple[Walker, list[np.ndarray], str, float]:
+    """(walker, obstacles, title, duration) of a gait bag (directory or .mcap) as
+    ``export/bag.py`` writes it: the paper coordinates and heel/toe forces recovered from
+    its joint states, odometry and foot wrenches (``scene.paper_q``,
+    ``scene.paper_forces``), the phase from which feet carry load, the virtual obstacles
+    from the step length in the bag's metadata. Raises ValueError for a bag recorded for
+    another robot file or without those topics."""
+    import yaml
+
+    from bipgait_ros.export.bag import bag_files, read_bag
+    from bipgait_ros.export.ros_convention import JOINT_NAMES
+    from bipgait_ros.export.scene import paper_forces, paper_q
+
+    files = bag_files(bag)          # raises for something that is not a bag
+    custom = {}
+    meta_path = Path(bag) / "metadata.yaml"
+    if meta_path.is_file():
+        info = yaml.safe_load(meta_path.read_text())["rosbag2_bagfile_information"]
+        custom = info.get("custom_data") or {}
+    recorded = custom.get("bipgait.model_sha256")
+    if recorded and recorded != robot.source_sha256:
+        raise ValueError(f"{bag} was recorded for another robot file (model hash differs); "
+                         "give that file with --robot")
+    series: dict[str, list] = {"joint_states": [], "base_odom": [], "l_foot_wrench": [],
+                               "r_foot_wrench": []}
+    stamps = []
+    for message in read_bag(bag):
+        kind = message.topic.rsplit("/", 1)[-1]
+        if kind not in series:
+            continue
+        m = message.msg
+        if kind == "joint_states":
+            stamps.append(message.log_time_ns)
+            series[kind].append(dict(zip(m.name, m.position)))
+        elif kind == "base_odom":
+            p, o = m.pose.pose.position, m.pose.pose.orientation
+            series[kind].append((p.x, p.z, 2.0 * math.atan2(o.y, o.w)))
+        else:
+            w = m.wrench
+            series[kind].append((w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z))
+    n = {k: len(v) for k, v in series.items()}
+    if min(n.values()) < 2 or len(set(n.values())) != 1:
+        raise ValueError(f"{files[0]}: needs the same number (>= 2) of joint_states, base_odom and "
+                         f"foot wrench messages, found {n}")
+    t = (np.array(stamps) - stamps[0]) * 1e-9
+    position = np.array([[js[name] for name in JOINT_NAMES] for js in series["joint_states"]])
+    q = paper_q(np.array(series["base_odom"]), position)
+    lw, rw = np.array(series["l_foot_wrench"]), np.array(series["r_foot_wrench"])
+    forces = paper_forces(q, lw, rw, robot)
+    loaded_l, loaded_r = np.any(lw != 0.0, axis=1), np.any(rw != 0.0, axis=1)
+    phase = np.where(loaded_l & loaded_r, "double support",
+                     np.where(loaded_r, "single support on the right foot",
+                              np.where(loaded_l, "single support on the left foot", "no contact")))
+    walker = Walker(t=t, q=q, label="", forces=forces, phase=phase, leg_names=("right leg", "left leg"))
+    obstacles: list[np.ndarray] = []
+    if "bipgait.step_length_m" in custom and "bipgait.step_time_s" in custom:
+        l_s, step_time = float(custom["bipgait.step_length_m"]), float(custom["bipgait.step_time_s"])
+        obstacles = obstacle_polylines(robot, l_s, int(math.ceil((t[-1] + 1e-9) / step_time)))
+    speed = custom.get("bipgait.speed_m_s")
+    title = f"{Path(bag).name}" + (f": BIP at {float(speed):.3f} m/s" if speed else "") + ", real time"
+    # the stream is half-open: its last sample holds for one interval
+    duration = float(t[-1] + np.median(np.diff(t)))
+    return walker, obstacles, title, duration
+
+
 __all__ = [
     "ANIMATION_FILE", "DEFAULT_FPS", "ARROW_M_PER_WEIGHT", "Walker", "AnimationInfo",
     "frame_schedule", "obstacle_polylines", "walker_from_cycle", "write_animation",
-    "write_gait_animation", "phase_text",
+    "write_gait_animation", "bag_walker", "phase_text",
 ]

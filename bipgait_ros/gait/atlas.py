@@ -8,11 +8,12 @@ the sweep record a failure and go on.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
 from bipgait_ros.gait.pipeline import GaitFailure, GaitResult, solve_and_verify
-from bipgait_ros.gait.solve import GaitSolver
+from bipgait_ros.gait.solve import GaitSolver, Progress
 
 
 @dataclass
@@ -64,23 +65,27 @@ def parse_speeds(spec: str) -> list[float]:
                          "or a comma-separated list") from None
 
 
-def _attempt(solver: GaitSolver, speed: float, warm: GaitResult | None) -> AtlasEntry:
+def _attempt(solver: GaitSolver, speed: float, warm: GaitResult | None, on_progress=None) -> AtlasEntry:
     try:
-        result = solve_and_verify(solver, speed, warm_start=warm.solution if warm else None)
+        result = solve_and_verify(solver, speed, warm_start=warm.solution if warm else None,
+                                  on_progress=on_progress)
         return AtlasEntry(speed, result, warm_from=warm.solution.speed if warm else None)
     except GaitFailure as exc:
         return AtlasEntry(speed, None, f"{exc.reason}: {exc}", warm_from=warm.solution.speed if warm else None)
 
 
-def sweep(solver: GaitSolver, speeds: list[float], start_speed: float | None = None, log=print) -> Atlas:
-    """Solve every speed, warm-starting from the neighbour already solved."""
+def sweep(solver: GaitSolver, speeds: list[float], start_speed: float | None = None, log=print,
+          on_progress: Callable[[float, Progress], None] | None = None) -> Atlas:
+    """Solve every speed, warm-starting from the neighbour already solved. ``log`` gets a
+    line per speed solved; ``on_progress(speed, progress)`` each solver iteration."""
     speeds = sorted(speeds)
     start = speeds.index(min(speeds, key=lambda v: abs(v - start_speed))) if start_speed else 0
     atlas = Atlas()
     for direction in (range(start, len(speeds)), range(start - 1, -1, -1)):
         warm = next((e.result for e in atlas.entries if e.speed == speeds[start] and e.result), None)
         for k in direction:
-            entry = _attempt(solver, speeds[k], warm)  # falls back to cold by itself
+            report = None if on_progress is None else (lambda p, v=speeds[k]: on_progress(v, p))
+            entry = _attempt(solver, speeds[k], warm, report)  # falls back to cold by itself
             atlas.entries.append(entry)
             log(f"{speeds[k]:.3f} m/s: " + ("verified" if entry.result else entry.failure))
             if entry.result is not None:

@@ -44,8 +44,9 @@ def guess_grid(step_lengths=DEFAULT_STEP_LENGTHS, ds_shares=DEFAULT_DS_SHARES) -
 
 
 def multistart(robot_file: str, options: GaitOptions, speed: float, shapes: list[GuessShape],
-               workers: int | None = None) -> tuple[GaitResult | None, list[dict]]:
-    """Solve from every shape; return (best verified result or None, one row per start)."""
+               workers: int | None = None, on_row=None) -> tuple[GaitResult | None, list[dict]]:
+    """Solve from every shape; return (best verified result or None, one row per start).
+    ``on_row(row)`` is called with each start's row as its result comes in (in order)."""
     workers = max(1, min(workers or os.cpu_count() or 1, len(shapes)))
     ctx = mp.get_context("spawn")
     rows, best = [], None
@@ -62,6 +63,8 @@ def multistart(robot_file: str, options: GaitOptions, speed: float, shapes: list
                 if best is None or f["J"] < best.cycle.figures["J"]:
                     best = result
             rows.append(row)
+            if on_row is not None:
+                on_row(row)
     return best, rows
 
 

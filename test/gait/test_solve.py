@@ -150,3 +150,31 @@ def test_infeasible_request_fails_with_a_reason(tmp_path):
     assert proc.returncode in (4, 5), proc.stderr
     assert "infeasible" in proc.stderr or "solver failure" in proc.stderr
     assert not (tmp_path / "weak" / "gait.json").exists()
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_solve_writes_a_real_time_animation(solved, speed, tmp_path):
+    """animation.gif: one gait period (two steps) at 25 frames per second, its delays
+    adding up to the period; `bipgait animate DIR` redraws it from the directory."""
+    from PIL import Image
+
+    code, _, stderr, out = solved[speed]
+    assert code == 0, stderr
+    period = 2.0 * json.loads((out / "gait.json").read_text())["step_time"]
+
+    def frames(path):
+        with Image.open(path) as im:
+            delays = []
+            for k in range(im.n_frames):
+                im.seek(k)
+                delays.append(im.info["duration"])
+        return len(delays), sum(delays)
+
+    n, total_ms = frames(out / "animation.gif")
+    centis = round(100 * period)
+    assert n == -(-centis // 4) and total_ms == 10 * centis    # 40 ms frames, 10 ms GIF clock
+    assert abs(total_ms - 1000 * period) <= 5.0
+    again = subprocess.run(bipgait("animate", str(out), "--out", str(tmp_path / "a.gif")),
+                           capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert frames(tmp_path / "a.gif") == (n, total_ms)
