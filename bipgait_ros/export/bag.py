@@ -28,7 +28,8 @@ the robot from the bag alone: the URDF of the period's robot, its TF tree (odom 
 base_link from the base pose, the joints, the fixed soles) and the markers.
 
 The streamed topics hold one message per stream sample t_k = k / rate over
-[0, n_periods P) (half-open, so a looped replay is seamless); ``~/trajectory`` holds
+[0, n_periods P) (half-open, so a looped replay is seamless), ``~/markers`` one per
+``scene.marker_stride(rate)`` samples (about 25 Hz); ``~/trajectory`` holds
 one message, the whole period (one point per sample of the ``trajectory`` period
 passed, by default the period's own grid), stamped at the start time, and so do the
 other latched topics (``~/robot_description``, ``/tf_static``). Every message's
@@ -90,7 +91,7 @@ from bipgait_ros.export.ros_convention import (
     stream_times,
     wrench_msg,
 )
-from bipgait_ros.export.scene import Scene, robot_description_msg
+from bipgait_ros.export.scene import Scene, marker_stride, robot_description_msg
 from bipgait_ros.model.robot import RobotParams
 
 DEFAULT_NAMESPACE = "/bipgait"
@@ -410,7 +411,9 @@ def write_gait_bag(
         for s in TOPIC_TYPES
     ]
     by_suffix = {tp["suffix"]: tp for tp in topics}
+    stride = marker_stride(rate_hz)
     counts = {tp["name"]: (len(stamps) if tp["suffix"] in STREAM_TOPICS else 1) for tp in topics}
+    counts[by_suffix["markers"]["name"]] = len(range(0, len(stamps), stride))
     t_first = min([start_time_ns] + stamps)
     t_last = max([start_time_ns] + stamps)
     meta = _metadata(
@@ -461,7 +464,8 @@ def write_gait_bag(
                 put("r_foot_wrench", wrench_msg(stream, i, stamp, "r"), stamp, i)
                 put("base_odom", odometry_msg(stream, i, stamp), stamp, i)
                 put("/tf", scene.tf_msg(stream, i, stamp), stamp, i)
-                put("markers", scene.markers_msg(stream, i, stamp), stamp, i)
+                if i % stride == 0:
+                    put("markers", scene.markers_msg(stream, i, stamp), stamp, i // stride)
             writer.add_metadata("rosbag2", {"serialized_metadata": _dump_yaml(meta)})
             writer.finish()
             f.flush()

@@ -12,8 +12,9 @@ so that the bag writer and the node's streamer publish the same content:
   +y at the joint's origin of the URDF (:func:`urdf.robot_tree`).
 * :meth:`Scene.tf_static_msg` (on ``/tf_static``, latched): the fixed frames
   ``l_foot -> l_sole -> l_heel, l_toe`` and the same for r_.
-* :meth:`Scene.markers_msg` (visualization_msgs/MarkerArray), every marker in
-  ``odom`` (:data:`MARKER_NAMESPACES`):
+* :meth:`Scene.markers_msg` (visualization_msgs/MarkerArray, with every
+  :func:`marker_stride`-th stream sample), every marker in ``odom``
+  (:data:`MARKER_NAMESPACES`):
 
   - ``stick``: the trunk and both legs as line strips (hip, knee, ankle, heel, toe,
     ankle), left red, right blue;
@@ -47,6 +48,8 @@ ARROW_M_PER_WEIGHT = 0.4
 """Force arrow length (m) for a force equal to the robot's weight (markers, animation)."""
 MIN_ARROW_FORCE = 1.0
 """Forces below this (N) draw no arrow (a foot in the air)."""
+MARKER_RATE_HZ = 25.0
+"""About how often markers are sent: every :func:`marker_stride` stream samples."""
 MARKER_NAMESPACES = ("stick", "ground_force", "virtual_obstacle", "com")
 CONTACT_POINTS = ("l_heel", "l_toe", "r_heel", "r_toe")
 """Frames of the force arrows, in the order of their marker ids."""
@@ -58,6 +61,13 @@ FORCE_RGBA = (0.17, 0.63, 0.17, 1.0)
 OBSTACLE_RGBA = (1.0, 0.5, 0.05, 0.9)
 COM_RGBA = (0.95, 0.8, 0.1, 1.0)
 SHOULDER_FRAME = "shoulder"     # the trunk's top, for the stick figure only (no TF frame)
+
+
+def marker_stride(rate_hz: float) -> int:
+    """Markers go with every n-th stream sample (n >= 1), about MARKER_RATE_HZ: a 3D view
+    needs no more, and a MarkerArray costs a millisecond to build where TF costs
+    microseconds. Streams and bags use the same samples (k % n == 0)."""
+    return max(1, int(round(float(rate_hz) / MARKER_RATE_HZ)))
 
 
 def pitch_matrix(theta: float) -> np.ndarray:
@@ -255,5 +265,5 @@ def paper_forces(q: np.ndarray, l_wrench: np.ndarray, r_wrench: np.ndarray,
     return out
 
 
-__all__ = ["Scene", "robot_description_msg", "MARKER_NAMESPACES", "CONTACT_POINTS", "MARKERS_PER_MESSAGE",
+__all__ = ["Scene", "robot_description_msg", "marker_stride", "MARKER_RATE_HZ", "MARKER_NAMESPACES", "CONTACT_POINTS", "MARKERS_PER_MESSAGE",
            "pitch_matrix", "split_wrench", "paper_q", "paper_forces"]

@@ -33,7 +33,21 @@ TOPICS = {
     "/tf_static": "tf2_msgs/msg/TFMessage",
 }
 LATCHED = ("/bipgait/trajectory", "/bipgait/robot_description", "/tf_static")
-N_STREAMED = len(TOPICS) - len(LATCHED)
+
+
+def expected_count(topic: str, n_stream: int, rate: float = RATE) -> int:
+    """One message per stream sample; markers with every marker_stride-th; latched once."""
+    from bipgait_ros.export.scene import marker_stride
+
+    if topic in LATCHED:
+        return 1
+    if topic.endswith("/markers"):
+        return -(-n_stream // marker_stride(rate))
+    return n_stream
+
+
+def expected_total(n_stream: int) -> int:
+    return sum(expected_count(t, n_stream) for t in TOPICS)
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +76,7 @@ def test_layout_and_metadata_yaml(bag_path, period):
     assert info["storage_identifier"] == "mcap"
     assert info["relative_file_paths"] == [f"{NAME}_0.mcap"]
     n_stream = int(N_PERIODS * period.period * RATE)
-    assert info["message_count"] == N_STREAMED * n_stream + len(LATCHED)
+    assert info["message_count"] == expected_total(n_stream)
     assert info["starting_time"]["nanoseconds_since_epoch"] == START_NS
     last = START_NS + round((n_stream - 1) / RATE * 1e9)
     assert info["duration"]["nanoseconds"] == last - START_NS
@@ -76,7 +90,7 @@ def test_layout_and_metadata_yaml(bag_path, period):
         (qos,) = md["offered_qos_profiles"]
         want = "transient_local" if name in LATCHED else "volatile"
         assert qos["durability"] == want and qos["reliability"] == "reliable"
-        assert t["message_count"] == (1 if name in LATCHED else n_stream)
+        assert t["message_count"] == expected_count(name, n_stream)
     assert info["files"][0]["message_count"] == info["message_count"]
     assert info["custom_data"]["bipgait.step_length_m"] == repr(STEP_LENGTH)
 
@@ -127,12 +141,12 @@ def test_rosbags_reads_topics_counts_stamps_and_values(bag_path, period):
     counts, types, qos, msgs = _rosbags_messages(bag_path)
     n_stream = int(N_PERIODS * period.period * RATE)
     assert types == TOPICS
-    assert counts == {t: (1 if t in LATCHED else n_stream) for t in TOPICS}
+    assert counts == {t: expected_count(t, n_stream) for t in TOPICS}
     for t in LATCHED:
         assert qos[t][0].durability == QosDurability.TRANSIENT_LOCAL
     assert qos["/bipgait/joint_states"][0].durability == QosDurability.VOLATILE
     assert qos["/tf"][0].durability == QosDurability.VOLATILE
-    assert len(msgs) == N_STREAMED * n_stream + len(LATCHED)
+    assert len(msgs) == expected_total(n_stream)
 
     by_topic: dict[str, list] = {t: [] for t in TOPICS}
     for topic, ts, msg in msgs:
@@ -190,8 +204,7 @@ def test_rosbags_reads_topics_counts_stamps_and_values(bag_path, period):
 def test_rosbags_reads_the_bare_mcap_too(bag_path, period):
     counts, types, _, msgs = _rosbags_messages(bag_path / f"{NAME}_0.mcap")
     assert types == TOPICS
-    assert sum(counts.values()) == len(msgs) == (N_STREAMED * int(N_PERIODS * period.period * RATE)
-                                                 + len(LATCHED))
+    assert sum(counts.values()) == len(msgs) == expected_total(int(N_PERIODS * period.period * RATE))
 
 
 def test_read_bag_returns_the_same_messages(bag_path):
@@ -317,8 +330,12 @@ def test_bag_shows_the_robot_alone(bag_path, period):
     (static,) = by_topic["/tf_static"]
     parents = {t.child_frame_id: t.header.frame_id for t in static.transforms}
     frames = set(robot_tree(period.robot).frames)
-    for tf, odom, markers in zip(by_topic["/tf"], by_topic["/bipgait/base_odom"],
-                                 by_topic["/bipgait/markers"]):
+    from bipgait_ros.export.scene import marker_stride
+
+    assert len(by_topic["/bipgait/markers"]) == -(-len(by_topic["/tf"]) // marker_stride(RATE))
+    for markers in by_topic["/bipgait/markers"]:
+        assert len(markers.markers) == MARKERS_PER_MESSAGE
+    for tf, odom in zip(by_topic["/tf"], by_topic["/bipgait/base_odom"]):
         tree = dict(parents)
         tree.update({t.child_frame_id: t.header.frame_id for t in tf.transforms})
         assert set(tree) | {"odom"} == frames
@@ -330,4 +347,3 @@ def test_bag_shows_the_robot_alone(bag_path, period):
         assert base.transform.translation.x == odom.pose.pose.position.x
         assert base.transform.translation.z == odom.pose.pose.position.z
         assert base.transform.rotation.y == odom.pose.pose.orientation.y
-        assert len(markers.markers) == MARKERS_PER_MESSAGE

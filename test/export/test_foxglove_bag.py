@@ -14,7 +14,7 @@ import pytest
 import yaml
 
 from bipgait_ros.export import bag as bagmod
-from bipgait_ros.export.scene import MARKER_NAMESPACES, MARKERS_PER_MESSAGE
+from bipgait_ros.export.scene import MARKER_NAMESPACES, MARKERS_PER_MESSAGE, marker_stride
 from bipgait_ros.export.urdf import robot_tree, urdf_xml
 
 REPO = Path(__file__).resolve().parents[2]
@@ -62,7 +62,7 @@ def test_tf_tree_markers_and_urdf(foxglove_summary, period):
             assert len(seen) < 10, seen
     n_stream = summary["topics"]["/tf"]["count"]
     assert summary["marker_counts"] == {"min": MARKERS_PER_MESSAGE, "max": MARKERS_PER_MESSAGE,
-                                        "n": n_stream}
+                                        "n": -(-n_stream // marker_stride(100.0))}
     assert summary["marker_namespaces"] == sorted(MARKER_NAMESPACES)
     assert summary["base_from_tf"] == summary["base_from_odom"]
     assert len(summary["base_from_tf"]) == n_stream
