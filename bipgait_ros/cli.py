@@ -158,9 +158,11 @@ def run_solve(args: argparse.Namespace) -> int:
         print(f"multi-start at {speed} m/s over {len(grid)} cold guesses", file=sys.stderr)
         with TerminalProgress() as progress:
             progress.set_task(f"multi-start at {speed} m/s", done=0, total=len(grid), unit="starts")
-            result, rows = multistart(robot_file, options, speed, grid, on_row=lambda row: (
-                progress.finished_one(f"start {row['guess']}: " + (
-                    f"J = {row['J']:.4g}" if row["verified"] else "no verified optimum"))))
+            result, rows = multistart(
+                robot_file, options, speed, grid,
+                on_row=lambda row: progress.finished_one(f"start {row['guess']}: " + (
+                    f"J = {row['J']:.4g}" if row["verified"] else "no verified optimum")),
+                on_progress=lambda k, p: progress.solver(p, task=f"start {k + 1}"))
         if result is None:
             return fail("solver_failure", "no start of the multi-start gave a verified optimum: "
                         + "; ".join(r["failure"] for r in rows))

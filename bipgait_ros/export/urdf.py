@@ -51,8 +51,9 @@ URDF_FILE = "bip.urdf"
 ROOT_JOINT = "odom_to_base_link"
 HIP_SPACING = 0.20
 """Lateral distance between the hip joints (m): display only, the model is planar."""
-VELOCITY_LIMIT = 20.0
-"""URDF's required joint speed limit (rad/s); the model has none."""
+VELOCITY_LIMIT = 100.0
+"""URDF's required joint speed limit (rad/s). The model has none; the gaits stay far
+below (at 1.3 m/s the fastest joint, an ankle, peaks at 15.5 rad/s)."""
 AXIAL_INERTIA_FRACTION = 0.1
 SIDES = ("l", "r")
 SIDE_SIGN = {"l": 1.0, "r": -1.0}        # left is +y (REP-103)

@@ -79,3 +79,20 @@ def test_quiet_without_a_terminal():
     progress.finished_one("0.500 m/s: verified")     # the log line stays, plainly
     progress.close()
     assert out.getvalue() == "0.500 m/s: verified\n"
+
+
+def test_multistart_forwards_the_workers_iterations():
+    """Each worker's solver iterations reach the caller's on_progress with its start's
+    index (3 iterations each: no optimum, which is not the point here)."""
+    from bipgait_ros.gait.multistart import guess_grid, multistart
+    from bipgait_ros.service.settings import ServiceSettings, packaged_robot_file
+
+    options = ServiceSettings().gait_options()
+    options = type(options)(**{**options.as_dict(), "max_iter": 3})
+    seen, rows_seen = [], []
+    best, rows = multistart(packaged_robot_file(), options, 1.3, guess_grid()[:2], workers=1,
+                            on_row=rows_seen.append, on_progress=lambda k, p: seen.append((k, p)))
+    assert best is None and rows_seen == rows and len(rows) == 2
+    for k in (0, 1):
+        assert [p.iteration for i, p in seen if i == k][:3] == [1, 2, 3]
+        assert all(isinstance(p, Progress) and p.elapsed_s >= 0 for i, p in seen if i == k)
