@@ -70,3 +70,28 @@ def test_tf_tree_markers_and_urdf(foxglove_summary, period):
         urdf_xml(period.robot).encode()).hexdigest()
     js = summary["first_joint_state"]
     assert js["position"] == pytest.approx(list(period.position[0]), abs=1e-12)
+
+
+def test_the_layout_file_names_topics_the_bags_have():
+    """docs/foxglove/bipgait_layout.json: a Foxglove layout whose panels read topics that
+    every bag (and the node) carries; its 3D panel loads the URDF from the topic."""
+    layout = json.loads((REPO / "docs" / "foxglove" / "bipgait_layout.json").read_text())
+    topics = {bagmod.topic_name(bagmod.DEFAULT_NAMESPACE, s) for s in bagmod.TOPIC_TYPES}
+    used = set()
+    for panel_id, config in layout["configById"].items():
+        for path in config.get("paths", []):
+            used.add(path["value"].split(".", 1)[0])
+        if "topicPath" in config:
+            used.add(config["topicPath"])
+        used |= set(config.get("topics", {}))
+        for layer in config.get("layers", {}).values():
+            if layer.get("sourceType") == "topic":
+                used.add(layer["topic"])
+                assert layer["layerId"] == "foxglove.Urdf"
+    assert used and used <= topics, used - topics
+    assert "/bipgait/robot_description" in used and "/bipgait/markers" in used
+
+    def panels(node):
+        return [node] if isinstance(node, str) else panels(node["first"]) + panels(node["second"])
+
+    assert sorted(panels(layout["layout"])) == sorted(layout["configById"])
