@@ -112,7 +112,9 @@ TOPIC_TYPES = {
     "/tf": "tf2_msgs/msg/TFMessage",
     "/tf_static": "tf2_msgs/msg/TFMessage",
 }
-STREAM_TOPICS = ("joint_states", "l_foot_wrench", "r_foot_wrench", "base_odom", "markers", "/tf")
+STREAM_TOPICS = ("joint_states", "l_foot_wrench", "r_foot_wrench", "base_odom")
+SCENE_TOPICS = ("/tf", "markers")
+"""Streamed too: /tf with every sample, markers with every scene.marker_stride-th."""
 LATCHED_TOPICS = ("trajectory", "robot_description", "/tf_static")
 
 # RMW_DURATION_INFINITE as rosbag2 (Jazzy) records it for the default QoS durations.
@@ -412,7 +414,8 @@ def write_gait_bag(
     ]
     by_suffix = {tp["suffix"]: tp for tp in topics}
     stride = marker_stride(rate_hz)
-    counts = {tp["name"]: (len(stamps) if tp["suffix"] in STREAM_TOPICS else 1) for tp in topics}
+    counts = {tp["name"]: (len(stamps) if tp["suffix"] in STREAM_TOPICS + SCENE_TOPICS else 1)
+              for tp in topics}
     counts[by_suffix["markers"]["name"]] = len(range(0, len(stamps), stride))
     t_first = min([start_time_ns] + stamps)
     t_last = max([start_time_ns] + stamps)
@@ -519,7 +522,7 @@ def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None) -> It
 
 
 __all__ = [
-    "BagMessage", "DEFAULT_NAMESPACE", "DEFAULT_RATE_HZ", "TOPIC_TYPES", "STREAM_TOPICS",
+    "BagMessage", "DEFAULT_NAMESPACE", "DEFAULT_RATE_HZ", "TOPIC_TYPES", "STREAM_TOPICS", "SCENE_TOPICS",
     "LATCHED_TOPICS", "STREAM_QOS", "LATCHED_QOS", "qos_profile", "topic_qos",
     "interface_prefixes", "find_msg_file", "msg_dependencies", "message_definition",
     "type_description_hash", "validate_bag_name", "topic_name", "write_gait_bag",

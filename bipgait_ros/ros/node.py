@@ -92,6 +92,7 @@ class GaitNode(Node):
         self._trajectories: dict[int, object] = {}
         self._traj_lock = threading.Lock()
         self.streamer = GaitStreamer(self, self.settings.stream_rate_hz)
+        self.streamer.describe(self.robot)
         self._streaming_key = None
         self._last_served = None
         self.get_gait_srv = self.create_service(GetGait, "~/get_gait", self._on_get_gait,

@@ -30,6 +30,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from bipgait_ros.export import ros_convention as rc
 from bipgait_ros.export.bag import STREAM_TOPICS, topic_qos
+from bipgait_ros.ros import scene_messages
 
 BATCH_S = 0.1
 """Seconds of stream interpolated at once (about 0.2 ms of work at 1 kHz)."""
@@ -37,7 +38,8 @@ MAX_LAG_S = 0.1
 """A sample overdue by more than this is skipped, not published late."""
 
 TYPES = {"joint_states": JointState, "l_foot_wrench": WrenchStamped,
-         "r_foot_wrench": WrenchStamped, "base_odom": Odometry, "trajectory": JointTrajectory}
+         "r_foot_wrench": WrenchStamped, "base_odom": Odometry, "trajectory": JointTrajectory,
+         **scene_messages.TYPES}
 
 
 def qos_from_profile(profile: dict) -> QoSProfile:
@@ -117,12 +119,14 @@ class StreamMessages:
 
 class GaitStreamer:
     """Publishes on ``~/joint_states``, ``~/l_foot_wrench``, ``~/r_foot_wrench``,
-    ``~/base_odom`` and (latched) ``~/trajectory`` of ``node``."""
+    ``~/base_odom``, ``/tf``, ``~/markers`` and (latched) ``~/trajectory``,
+    ``~/robot_description``, ``/tf_static`` of ``node`` (``ros/scene_messages.py``)."""
 
     def __init__(self, node, rate_hz: float, prefix: str = "~/"):
         self.node = node
         self.rate_hz = float(rate_hz)
-        self.pubs = {s: node.create_publisher(TYPES[s], prefix + s, topic_qos_profile(s))
+        self.pubs = {s: node.create_publisher(TYPES[s], s if s.startswith("/") else prefix + s,
+                                              topic_qos_profile(s))
                      for s in TYPES}
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
@@ -135,6 +139,12 @@ class GaitStreamer:
     @property
     def streaming(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
+
+    def describe(self, robot) -> None:
+        """Latch ``robot``'s URDF on ``~/robot_description`` and its fixed frames on
+        ``/tf_static`` (transient local, as robot_state_publisher does)."""
+        for suffix, msg in scene_messages.latched(robot).items():
+            self.pubs[suffix].publish(msg)
 
     def latch(self, trajectory_msg) -> None:
         """Publish the whole period once on the transient-local ``~/trajectory``."""
@@ -173,6 +183,7 @@ class GaitStreamer:
 
     def _loop(self, period, rate_hz: float, stop: threading.Event) -> None:
         msgs = StreamMessages(period)
+        scene = scene_messages.SceneMessages(period, rate_hz)
         js, lw, rw, od = msgs.messages
         js_pub, lw_pub, rw_pub, od_pub = (self.pubs[s] for s in STREAM_TOPICS)
         batch_n = max(1, int(round(BATCH_S * rate_hz)))
@@ -190,6 +201,7 @@ class GaitStreamer:
                 kb, kb_end = k, k + batch_n
                 batch = rc.sample(period, np.arange(kb, kb_end) / rate_hz, loop=True)
                 msgs.load(batch)
+                scene.load(batch)
                 stamps = [start_ns + int(round(t * 1e9)) for t in batch.t.tolist()]
             delay = t0 + k / rate_hz - monotonic()
             if delay > 0.05:
@@ -209,5 +221,7 @@ class GaitStreamer:
             lw_pub.publish(lw)
             rw_pub.publish(rw)
             od_pub.publish(od)
+            for suffix, msg in scene.tick(k, k - kb, stamps[k - kb]):
+                self.pubs[suffix].publish(msg)
             self.published += 1
             k += 1

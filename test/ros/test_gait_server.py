@@ -129,8 +129,9 @@ def test_bag_reads_back_with_rosbags(gait_04):
     n = math.ceil(period * 200.0 - 1e-6)
     with AnyReader([bag]) as reader:
         topics = {c.topic: c for c in reader.connections}
-        assert set(topics) == {f"{NS}/{t}" for t in ("joint_states", "l_foot_wrench",
-                                                     "r_foot_wrench", "base_odom", "trajectory")}
+        assert set(topics) == {f"{NS}/{t}" for t in (
+            "joint_states", "l_foot_wrench", "r_foot_wrench", "base_odom", "trajectory",
+            "robot_description", "markers")} | {"/tf", "/tf_static"}
         for t in ("joint_states", "l_foot_wrench", "r_foot_wrench", "base_odom"):
             assert topics[f"{NS}/{t}"].msgcount == n
         assert topics[f"{NS}/trajectory"].msgcount == 1
