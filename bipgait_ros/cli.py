@@ -25,6 +25,23 @@ REJECTED_FILE = "rejected_gait.json"
 EXIT_FOR_FAILURE = {"out_of_range": 2, "infeasible": 4, "solver_failure": 5, "verification_failed": 6}
 
 
+def add_robot_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robot", help="robot file (default: the packaged config/bip.yaml)")
+
+
+def load_robot_arg(args: argparse.Namespace, command: str):
+    """The robot of ``--robot`` (default the packaged config/bip.yaml), or None after
+    saying on stderr why it cannot be loaded."""
+    from bipgait_ros.model.robot import RobotConfigError, load_robot
+    from bipgait_ros.service.settings import packaged_robot_file
+
+    try:
+        return load_robot(args.robot or packaged_robot_file())
+    except (OSError, RobotConfigError) as exc:
+        print(f"bipgait {command}: cannot load the robot file: {exc}", file=sys.stderr)
+        return None
+
+
 # --- bipgait request ---------------------------------------------------------------
 def add_request_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
@@ -67,7 +84,7 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"spline knots in double support (default {defaults.knots_ds})")
     p.add_argument("--knots-ss", type=int, default=defaults.knots_ss,
                    help=f"spline knots in single support (default {defaults.knots_ss})")
-    p.add_argument("--robot", help="robot file (default: the packaged config/bip.yaml)")
+    add_robot_argument(p)
 
 
 def add_solve_parser(subparsers) -> argparse.ArgumentParser:
@@ -289,7 +306,7 @@ def add_urdf_parser(subparsers) -> argparse.ArgumentParser:
         help="print the robot's URDF, generated from the robot file",
         description="Print the URDF of the robot (generated from config/bip.yaml or --robot; "
         "the same as the node's ~/robot_description and share/bipgait_ros/urdf/bip.urdf).")
-    p.add_argument("--robot", help="robot file (default: the packaged config/bip.yaml)")
+    add_robot_argument(p)
     p.add_argument("--no-root", action="store_true",
                    help="leave out the odom link and its planar joint (base_link is the root, "
                    "as robot_state_publisher expects)")
@@ -300,13 +317,9 @@ def add_urdf_parser(subparsers) -> argparse.ArgumentParser:
 
 def run_urdf(args: argparse.Namespace) -> int:
     from bipgait_ros.export.urdf import urdf_xml, write_urdf
-    from bipgait_ros.model.robot import RobotConfigError, load_robot
-    from bipgait_ros.service.settings import packaged_robot_file
 
-    try:
-        robot = load_robot(args.robot or packaged_robot_file())
-    except (OSError, RobotConfigError) as exc:
-        print(f"bipgait urdf: cannot load the robot file: {exc}", file=sys.stderr)
+    robot = load_robot_arg(args, "urdf")
+    if robot is None:
         return EXIT_USAGE
     if args.out:
         write_urdf(args.out, robot, include_root=not args.no_root)
@@ -327,7 +340,7 @@ def add_animate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("source", help="a `bipgait solve` output directory, a bag directory or a .mcap")
     p.add_argument("--out", help="GIF file to write")
     p.add_argument("--fps", type=int, default=25, help="frames per second: 10, 20, 25 (default) or 50")
-    p.add_argument("--robot", help="robot file (default: the packaged config/bip.yaml)")
+    add_robot_argument(p)
     p.add_argument("--dpi", type=int, default=80, help="pixels per inch of the 8-inch-wide picture (default 80)")
     p.set_defaults(handler=run_animate)
     return p
@@ -338,13 +351,9 @@ def run_animate(args: argparse.Namespace) -> int:
 
     from bipgait_ros.export.animation import bag_walker, write_animation, write_gait_animation
     from bipgait_ros.export.files import SolutionFileError, read_result_dir
-    from bipgait_ros.model.robot import RobotConfigError, load_robot
-    from bipgait_ros.service.settings import packaged_robot_file
 
-    try:
-        robot = load_robot(args.robot or packaged_robot_file())
-    except (OSError, RobotConfigError) as exc:
-        print(f"bipgait animate: cannot load the robot file: {exc}", file=sys.stderr)
+    robot = load_robot_arg(args, "animate")
+    if robot is None:
         return EXIT_USAGE
     source = Path(args.source)
     try:

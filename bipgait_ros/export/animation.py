@@ -134,6 +134,16 @@ class AnimationInfo:
         return sum(self.delays_ms) / 1000.0
 
 
+def gif_delays(path) -> list[int]:
+    """The delay (ms) of every frame of a GIF, as a reader sees it (for checks)."""
+    with Image.open(path) as im:
+        delays = []
+        for k in range(im.n_frames):
+            im.seek(k)
+            delays.append(int(im.info["duration"]))
+    return delays
+
+
 def phase_text(value) -> str:
     """DOUBLE_SUPPORT / SINGLE_SUPPORT as words; any other value as its text."""
     if isinstance(value, (int, np.integer)) and int(value) in PHASE_NAMES:
@@ -398,5 +408,5 @@ def bag_walker(bag, robot: RobotParams) -> tuple[Walker, list[np.ndarray], str, 
 __all__ = [
     "ANIMATION_FILE", "DEFAULT_FPS", "ARROW_M_PER_WEIGHT", "Walker", "AnimationInfo",
     "frame_schedule", "obstacle_polylines", "walker_from_cycle", "write_animation",
-    "write_gait_animation", "bag_walker", "phase_text",
+    "write_gait_animation", "bag_walker", "phase_text", "gif_delays",
 ]

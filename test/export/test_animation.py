@@ -6,19 +6,16 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from bipgait_ros.export.animation import (ANIMATION_FILE, Walker, frame_schedule,
+from bipgait_ros.export.animation import (ANIMATION_FILE, Walker, frame_schedule, gif_delays,
                                           walker_from_cycle, write_animation,
                                           write_gait_animation)
 
 
 def _gif_frames(path):
     """(number of frames, total delay in ms, frame size) as a GIF reader sees them."""
+    delays = gif_delays(path)
     with Image.open(path) as im:
-        delays = []
-        for k in range(im.n_frames):
-            im.seek(k)
-            delays.append(im.info["duration"])
-        return im.n_frames, sum(delays), im.size
+        return len(delays), sum(delays), im.size
 
 
 def test_gait_animation_lasts_one_period_in_real_time(cycle, tmp_path):

@@ -7,9 +7,9 @@ import sys
 from pathlib import Path
 
 import pytest
-from PIL import Image
 
 from bipgait_ros.export import bag as bagmod
+from bipgait_ros.export.animation import gif_delays
 from bipgait_ros.export.urdf import URDF_FILE, urdf_xml
 from bipgait_ros.model.robot import load_robot
 
@@ -44,13 +44,8 @@ def test_bipgait_animate_a_bag_in_real_time(period, tmp_path):
                                  start_time_ns=0)
     done = run("animate", str(path), "--fps", "20")
     assert done.returncode == 0, done.stderr
-    gif = tmp_path / "walk.gif"
-    with Image.open(gif) as im:
-        n = im.n_frames
-        total = 0
-        for k in range(n):
-            im.seek(k)
-            total += im.info["duration"]
+    delays = gif_delays(tmp_path / "walk.gif")
+    n, total = len(delays), sum(delays)
     # two periods of the bag, 20 frames per second
     assert n == round(2 * period.period * 20) and total == pytest.approx(2000 * period.period, abs=10)
     assert f"{n} frames" in done.stdout

@@ -156,18 +156,14 @@ def test_infeasible_request_fails_with_a_reason(tmp_path):
 def test_solve_writes_a_real_time_animation(solved, speed, tmp_path):
     """animation.gif: one gait period (two steps) at 25 frames per second, its delays
     adding up to the period; `bipgait animate DIR` redraws it from the directory."""
-    from PIL import Image
+    from bipgait_ros.export.animation import gif_delays
 
     code, _, stderr, out = solved[speed]
     assert code == 0, stderr
     period = 2.0 * json.loads((out / "gait.json").read_text())["step_time"]
 
     def frames(path):
-        with Image.open(path) as im:
-            delays = []
-            for k in range(im.n_frames):
-                im.seek(k)
-                delays.append(im.info["duration"])
+        delays = gif_delays(path)
         return len(delays), sum(delays)
 
     n, total_ms = frames(out / "animation.gif")

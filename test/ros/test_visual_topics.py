@@ -30,20 +30,6 @@ def _latched(ros_node, msg_type, topic, seconds=20.0):
     return got
 
 
-def _call(ros_node, srv_type, name, request, timeout):
-    import rclpy
-
-    client = ros_node.create_client(srv_type, name)
-    try:
-        assert client.wait_for_service(timeout_sec=20.0), f"{name} did not appear"
-        future = client.call_async(request)
-        rclpy.spin_until_future_complete(ros_node, future, timeout_sec=timeout)
-        assert future.done(), f"{name} did not answer within {timeout} s"
-        return future.result()
-    finally:
-        ros_node.destroy_client(client)
-
-
 def test_robot_description_and_static_frames_are_latched(bipgait_node, ros_node):
     from std_msgs.msg import String
     from tf2_msgs.msg import TFMessage
@@ -60,22 +46,20 @@ def test_robot_description_and_static_frames_are_latched(bipgait_node, ros_node)
         "r_heel": "r_sole", "r_toe": "r_sole"}
 
 
-def test_streamed_tf_and_markers(bipgait_node, ros_node):
+def test_streamed_tf_and_markers(call_get_gait, ros_node):
     import rclpy
     from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from std_srvs.srv import Trigger
     from tf2_msgs.msg import TFMessage
     from visualization_msgs.msg import MarkerArray
 
-    from bipgait_interfaces.srv import GetGait
     from bipgait_ros.export.scene import MARKERS_PER_MESSAGE, marker_stride, pitch_matrix
     from bipgait_ros.export.urdf import robot_tree
     from bipgait_ros.model.robot import load_robot
 
-    response = _call(ros_node, GetGait, f"{NS}/get_gait", GetGait.Request(speed=0.4), SOLVE_TIMEOUT)
+    # stream_on_success (the default): serving the gait streams it
+    response = call_get_gait(0.4, timeout=SOLVE_TIMEOUT)
     assert response.success, response.message
-    assert _call(ros_node, Trigger, f"{NS}/start_stream", Trigger.Request(), 20.0).success
     got = {"tf": [], "od": [], "mk": []}
     qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
     subs = [ros_node.create_subscription(t, name, lambda m, k=k: got[k].append(m), qos)
