@@ -244,7 +244,8 @@ def write_animation(path, robot: RobotParams, walkers: Sequence[Walker], *,
         q, forces, phase = w.at(times)
         states.append((w, body_points(robot, q), forces, phase))
 
-    # fixed view holding every point of every frame, the obstacles and the force arrows
+    # fixed view holding every point of every frame and the obstacles (not the force
+    # arrows: at 0.4 m per weight they rise from the ground within the body's height)
     if view is None:
         xs = [p[:, 0] for _, pts, _, _ in states for p in pts.values()] + [o[:, 0] for o in obstacles]
         ys = [p[:, 1] for _, pts, _, _ in states for p in pts.values()]

@@ -174,3 +174,23 @@ def test_solve_writes_a_real_time_animation(solved, speed, tmp_path):
                            capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
     assert frames(tmp_path / "a.gif") == (n, total_ms)
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_urdf_kinematics_at_the_solved_gait_match_the_model(solved, speed):
+    """The URDF (parsed by urdf_parser_py) at the joint states and odometry served for a
+    solved gait puts heels, toes, knees and ankles where the model's kinematics do."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "export"))
+    from urdf_fk import check_served_kinematics
+    from urdf_parser_py.urdf import URDF
+
+    from bipgait_ros.export.files import read_result_dir
+    from bipgait_ros.export.ros_convention import ros_period_from_cycle
+    from bipgait_ros.export.urdf import urdf_xml
+
+    code, _, stderr, out = solved[speed]
+    assert code == 0, stderr
+    robot = load_robot()
+    cycle = read_result_dir(out, robot)
+    model = URDF.from_xml_string(urdf_xml(robot).encode())
+    assert check_served_kinematics(model, cycle, ros_period_from_cycle(cycle), every=11) > 20
