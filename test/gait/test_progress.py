@@ -1,6 +1,6 @@
 """Progress on a terminal only: `bipgait solve` shows iteration, cost, violation and
-elapsed time on a pseudo-terminal and nothing of it through pipes; the status line of
-atlas and multi-start counts what is done and what is still to do."""
+elapsed time on a pseudo-terminal (and nothing of it through pipes: test_solve.py); the
+status line of atlas and multi-start counts what is done and what is still to do."""
 from __future__ import annotations
 
 import io
@@ -34,19 +34,14 @@ def run_on_pty(cmd, timeout=300) -> tuple[int, str]:
     return proc.wait(timeout=timeout), b"".join(chunks).decode(errors="replace")
 
 
-def test_solve_shows_progress_on_a_terminal_only(tmp_path):
+def test_solve_shows_progress_on_a_terminal(tmp_path):
     code, shown = run_on_pty(SOLVE + ["--out", str(tmp_path / "tty")])
     assert code == 5, shown           # 3 iterations: no optimum, a solver failure
     assert "IPOPT at 1.3 m/s" in shown
     for k in (1, 2, 3):
         assert f"iteration {k:4d}  J " in shown
     assert "violation" in shown and "elapsed" in shown and "\r\x1b[K" in shown
-    piped = subprocess.run(SOLVE + ["--out", str(tmp_path / "pipe")], capture_output=True,
-                           text=True, timeout=300, env=dict(os.environ, OMP_NUM_THREADS="1"))
-    assert piped.returncode == 5
-    text = piped.stdout + piped.stderr
-    assert "did not find a feasible optimum" in text
-    assert "iteration " not in text and "elapsed" not in text and "\r" not in text
+    # through pipes: test_solve.py's solves (test_solves_print_no_progress_through_pipes)
 
 
 def test_status_line_counts_done_and_to_do():

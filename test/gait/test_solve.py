@@ -153,6 +153,16 @@ def test_infeasible_request_fails_with_a_reason(tmp_path):
 
 
 @pytest.mark.parametrize("speed", SPEEDS)
+def test_solves_print_no_progress_through_pipes(solved, speed):
+    """Not a terminal: the solve's output has its messages and no progress line."""
+    code, stdout, stderr, _ = solved[speed]
+    assert code == 0, stderr
+    assert "model set-up" in stderr and "verified optimum" in stdout
+    text = stdout + stderr
+    assert "iteration " not in text and "elapsed" not in text and "\r" not in text
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
 def test_solve_writes_a_real_time_animation(solved, speed, tmp_path):
     """animation.gif: one gait period (two steps) at 25 frames per second, its delays
     adding up to the period; `bipgait animate DIR` redraws it from the directory."""
