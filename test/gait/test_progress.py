@@ -55,10 +55,18 @@ def test_status_line_counts_done_and_to_do():
     progress.finished_one("0.500 m/s: verified")
     progress.solver(Progress(2, 99.0, 1e-9, 1.0), task="0.600 m/s")
     progress.close()
-    tty.flush()
-    shown = os.read(master, 65536).decode()
-    tty.close()
+    tty.close()           # then read to the end: a pty hands the writes over in pieces
+    chunks = []
+    while True:
+        try:
+            data = os.read(master, 65536)
+        except OSError:   # EIO: the slave side is closed and everything was read
+            break
+        if not data:
+            break
+        chunks.append(data)
     os.close(master)
+    shown = b"".join(chunks).decode()
     assert "[0/3 speeds done, 3 to do]  0.500 m/s  iteration    7  J 1234  violation 3.20e-04" in shown
     assert "0.500 m/s: verified\r\n" in shown           # a message line above the status
     assert "[1/3 speeds done, 2 to do]  0.600 m/s  iteration    2" in shown

@@ -77,17 +77,18 @@ def test_streamed_tf_and_markers(call_get_gait, ros_node):
     frames = set(robot_tree(robot).frames)
     stamp = lambda h: h.stamp.sec * 10**9 + h.stamp.nanosec  # noqa: E731
     odom = {stamp(m.header): m.pose.pose for m in got["od"]}
-    assert len(got["tf"]) > 200, "fewer than 200 /tf messages in 3 s at 200 Hz"
+    # /tf is global: keep this node's messages, those stamped like its odometry (other
+    # nodes of the test session may publish on /tf too)
+    ours = [m for m in got["tf"] if stamp(m.transforms[0].header) in odom]
+    assert len(ours) > 200, f"{len(ours)} /tf messages of the node in 3 s at 200 Hz"
     ground = []
-    for msg in got["tf"]:
+    for msg in ours:
         edges = {t.child_frame_id: t for t in list(msg.transforms) + list(static.transforms)}
         assert set(edges) | {"odom"} == frames
         (t_ns,) = {stamp(t.header) for t in msg.transforms}
-        base = edges["base_link"].transform
-        if t_ns in odom:    # the same sample as the odometry: the same pose
-            pose = odom[t_ns]
-            assert (base.translation.x, base.translation.z, base.rotation.y, base.rotation.w) == (
-                pose.position.x, pose.position.z, pose.orientation.y, pose.orientation.w)
+        base, pose = edges["base_link"].transform, odom[t_ns]   # the same sample: the same pose
+        assert (base.translation.x, base.translation.z, base.rotation.y, base.rotation.w) == (
+            pose.position.x, pose.position.z, pose.orientation.y, pose.orientation.w)
 
         def origin(frame):
             if frame == "odom":
@@ -104,8 +105,8 @@ def test_streamed_tf_and_markers(call_get_gait, ros_node):
     # 1 ms) linearly (docs/ROS_CONVENTIONS.md); measured 2 um at 0.4 m/s
     assert np.max(np.abs(ground)) < 1e-5
     stride = marker_stride(200.0)
-    assert len(got["mk"]) == pytest.approx(len(got["tf"]) / stride, abs=3)
-    tf_stamps = sorted({stamp(m.transforms[0].header) for m in got["tf"]})
+    assert len(got["mk"]) == pytest.approx(len(got["od"]) / stride, abs=3)
+    tf_stamps = sorted({stamp(m.transforms[0].header) for m in ours})
     for markers in got["mk"]:
         assert len(markers.markers) == MARKERS_PER_MESSAGE
         (m_ns,) = {stamp(m.header) for m in markers.markers}
