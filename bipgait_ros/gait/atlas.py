@@ -16,7 +16,7 @@ from typing import Callable
 import numpy as np
 
 from bipgait_ros.gait.pipeline import GaitFailure, GaitResult, solve_and_verify
-from bipgait_ros.gait.solve import GaitSolution, GaitSolver
+from bipgait_ros.gait.solve import GaitSolution, GaitSolver, Progress
 
 
 @dataclass
@@ -77,11 +77,12 @@ def parse_speeds(spec: str) -> list[float]:
     return parse_range(spec, "speeds")
 
 
-def _attempt(solver: GaitSolver, speed: float, warm: GaitSolution | None, fallback) -> AtlasEntry:
+def _attempt(solver: GaitSolver, speed: float, warm: GaitSolution | None, fallback,
+             on_progress=None) -> AtlasEntry:
     started = time.perf_counter()
     entry = AtlasEntry(speed, None, warm_from=warm.speed if warm else None)
     try:
-        entry.result = solve_and_verify(solver, speed, warm_start=warm)
+        entry.result = solve_and_verify(solver, speed, warm_start=warm, on_progress=on_progress)
     except GaitFailure as exc:
         entry.failure, entry.error = f"{exc.reason}: {exc}", exc
         if fallback is not None:
@@ -97,13 +98,16 @@ def _attempt(solver: GaitSolver, speed: float, warm: GaitSolution | None, fallba
 def sweep(solver: GaitSolver, speeds: list[float], start_speed: float | None = None, log=print,
           done: dict[float, GaitSolution | None] | None = None,
           on_entry: Callable[[AtlasEntry], None] | None = None,
-          fallback: Callable[[float], tuple[GaitResult | None, str]] | None = None) -> Atlas:
+          fallback: Callable[[float], tuple[GaitResult | None, str]] | None = None,
+          on_progress: Callable[[float, Progress], None] | None = None) -> Atlas:
     """Solve every speed, warm-starting from the neighbour already solved.
 
-    ``done``: speeds settled earlier, not solved again: their solution (a warm start for
-    the neighbours) or None (a recorded failure). ``on_entry``: called with each new
-    entry as soon as it is settled (to keep it on disk). ``fallback(speed)``: tried where
-    the warm and the cold start both failed; returns (result or None, why not).
+    ``log`` gets a line per speed solved; ``on_progress(speed, progress)`` each solver
+    iteration. ``done``: speeds settled earlier, not solved again: their solution (a
+    warm start for the neighbours) or None (a recorded failure). ``on_entry``: called
+    with each new entry as soon as it is settled (to keep it on disk).
+    ``fallback(speed)``: tried where the warm and the cold start both failed; returns
+    (result or None, why not).
     """
     speeds = sorted(speeds)
     start = speeds.index(min(speeds, key=lambda v: abs(v - start_speed))) if start_speed else 0
@@ -115,7 +119,8 @@ def sweep(solver: GaitSolver, speeds: list[float], start_speed: float | None = N
             if speeds[k] in solved:  # settled earlier (or the start, going down)
                 warm = solved[speeds[k]] or warm
                 continue
-            entry = _attempt(solver, speeds[k], warm, fallback)  # falls back to cold by itself
+            report = None if on_progress is None else (lambda p, v=speeds[k]: on_progress(v, p))
+            entry = _attempt(solver, speeds[k], warm, fallback, report)  # falls back to cold by itself
             atlas.entries.append(entry)
             solved[speeds[k]] = entry.result.solution if entry.result else None
             log(f"{speeds[k]:.3f} m/s: " + ("verified" if entry.result else entry.failure))

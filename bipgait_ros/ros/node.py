@@ -93,6 +93,7 @@ class GaitNode(Node):
         self._trajectories: dict[int, object] = {}
         self._traj_lock = threading.Lock()
         self.streamer = GaitStreamer(self, self.settings.stream_rate_hz)
+        self.streamer.describe(self.robot)
         self.get_gait_srv = self.create_service(GetGait, "~/get_gait", self._on_get_gait,
                                                 qos_profile=SERVICE_QOS, callback_group=group)
         self.start_stream_srv = self.create_service(Trigger, "~/start_stream",

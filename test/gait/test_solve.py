@@ -150,3 +150,57 @@ def test_infeasible_request_fails_with_a_reason(tmp_path):
     assert proc.returncode in (4, 5), proc.stderr
     assert "infeasible" in proc.stderr or "solver failure" in proc.stderr
     assert not (tmp_path / "weak" / "gait.json").exists()
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_solves_print_no_progress_through_pipes(solved, speed):
+    """Not a terminal: the solve's output has its messages and no progress line."""
+    code, stdout, stderr, _ = solved[speed]
+    assert code == 0, stderr
+    assert "model set-up" in stderr and "verified optimum" in stdout
+    text = stdout + stderr
+    assert "iteration " not in text and "elapsed" not in text and "\r" not in text
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_solve_writes_a_real_time_animation(solved, speed, tmp_path):
+    """animation.gif: one gait period (two steps) at 25 frames per second, its delays
+    adding up to the period; `bipgait animate DIR` redraws it from the directory."""
+    from bipgait_ros.export.animation import gif_delays
+
+    code, _, stderr, out = solved[speed]
+    assert code == 0, stderr
+    period = 2.0 * json.loads((out / "gait.json").read_text())["step_time"]
+
+    def frames(path):
+        delays = gif_delays(path)
+        return len(delays), sum(delays)
+
+    n, total_ms = frames(out / "animation.gif")
+    centis = round(100 * period)
+    assert n == -(-centis // 4) and total_ms == 10 * centis    # 40 ms frames, 10 ms GIF clock
+    assert abs(total_ms - 1000 * period) <= 5.0
+    again = subprocess.run(bipgait("animate", str(out), "--out", str(tmp_path / "a.gif")),
+                           capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert frames(tmp_path / "a.gif") == (n, total_ms)
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_urdf_kinematics_at_the_solved_gait_match_the_model(solved, speed):
+    """The URDF (parsed by urdf_parser_py) at the joint states and odometry served for a
+    solved gait puts heels, toes, knees and ankles where the model's kinematics do."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "export"))
+    from urdf_fk import check_served_kinematics
+    from urdf_parser_py.urdf import URDF
+
+    from bipgait_ros.export.files import read_result_dir
+    from bipgait_ros.export.ros_convention import ros_period_from_cycle
+    from bipgait_ros.export.urdf import urdf_xml
+
+    code, _, stderr, out = solved[speed]
+    assert code == 0, stderr
+    robot = load_robot()
+    cycle = read_result_dir(out, robot)
+    model = URDF.from_xml_string(urdf_xml(robot).encode())
+    assert check_served_kinematics(model, cycle, ros_period_from_cycle(cycle), every=11) > 20
