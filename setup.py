@@ -25,11 +25,15 @@ setup(
         ("share/" + package_name + "/config", sorted(glob("config/*.yaml"))),
     ],
     install_requires=["setuptools"],
+    # The MuJoCo closed-loop check (bipgait_ros.sim, `bipgait simulate`, bipgait_sim):
+    # optional, pinned in requirements.txt, installed by scripts/setup.sh.
+    extras_require={"sim": ["mujoco==4.0.0"]},
     zip_safe=False,
     entry_points={
         "console_scripts": [
             "bipgait_node = bipgait_ros.ros.node:main",
             "bipgait = bipgait_ros.cli:main",
+            "bipgait_sim = bipgait_ros.ros.sim_node:main",
         ],
     },
 )
