@@ -266,12 +266,123 @@ def run_replay(args: argparse.Namespace) -> int:
     return run(args.bag, rate=args.rate, loop=args.loop, delay_s=args.delay, args=args.ros_args)
 
 
+# --- bipgait simulate --------------------------------------------------------------
+def _floats(count: tuple[int, ...]):
+    """argparse type: comma-separated floats, as many as one of ``count``."""
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            vals = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers")
+        if len(vals) not in count:
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: expected {' or '.join(map(str, count))} comma-separated numbers")
+        return vals
+    return parse
+
+
+def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
+    from bipgait_ros.sim.controller import DEFAULT_KD, DEFAULT_KP
+    from bipgait_ros.sim.model import CONES, ModelSettings
+
+    m = ModelSettings()
+    p = subparsers.add_parser(
+        "simulate",
+        help="track the optimal gait at a speed in MuJoCo for N periods (closed loop)",
+        description="Solve and verify the gait at --speed, check it with MuJoCo's inverse "
+        "dynamics, then track it from its initial state with feedforward torques + joint PD "
+        "(saturated at the torque limits; every contact live) for --periods periods. Writes "
+        "sim.json (fell or not and when, speed, tracking errors, slip, contact timing, "
+        "torques, energy, the inverse-dynamics agreement), joints.png, ground_forces.png and "
+        "animation.gif into --out. Exit 0 if it walked all periods, 1 if it fell, 2 bad "
+        "input, 4-6 no verified gait (as solve). See docs/SIMULATION.md.")
+    p.add_argument("--speed", type=float, required=True, help="walking speed V, m/s")
+    p.add_argument("--periods", type=int, default=10, help="gait periods (two steps each; default 10)")
+    p.add_argument("--out", required=True, help="output directory (created if needed)")
+    add_model_arguments(p)
+    p.add_argument("--kp", type=_floats((1, 3)), default=DEFAULT_KP, metavar="KP[,KP,KP]",
+                   help="joint stiffness N m/rad, one value or hip,knee,ankle (default "
+                   + ",".join(f"{v:g}" for v in DEFAULT_KP) + ")")
+    p.add_argument("--kd", type=_floats((1, 3)), default=DEFAULT_KD, metavar="KD[,KD,KD]",
+                   help="joint damping N m s/rad, one value or hip,knee,ankle (default "
+                   + ",".join(f"{v:g}" for v in DEFAULT_KD) + ")")
+    p.add_argument("--trunk-kp", type=float, default=0.0,
+                   help="trunk pitch correction on the stance hips, N m/rad (default 0: off)")
+    p.add_argument("--trunk-kd", type=float, default=0.0, help="its damping, N m s/rad (default 0)")
+    p.add_argument("--timestep", type=float, default=m.timestep,
+                   help=f"MuJoCo time step, s (default {m.timestep})")
+    p.add_argument("--solref", type=_floats((2,)), default=m.solref, metavar="TIMECONST,DAMPRATIO",
+                   help="contact stiffness as MuJoCo's solref (default "
+                   f"{m.solref[0]:g},{m.solref[1]:g}; a smaller time constant is a stiffer ground)")
+    p.add_argument("--cone", choices=CONES, default=m.cone,
+                   help=f"friction cone model (default {m.cone})")
+    p.add_argument("--no-animation", action="store_true", help="skip animation.gif (faster)")
+    p.set_defaults(handler=run_simulate)
+    return p
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from bipgait_ros.gait.nlp import GaitOptions
+    from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
+    from bipgait_ros.gait.solve import GaitSolver
+    from bipgait_ros.model.robot import RobotConfigError, load_robot
+    from bipgait_ros.service.settings import packaged_robot_file
+
+    try:
+        from bipgait_ros.sim import report
+        from bipgait_ros.sim.controller import TrackingGains
+        from bipgait_ros.sim.model import ModelSettings, SimSettingsError, build
+        from bipgait_ros.sim.check import check_gait
+        from bipgait_ros.sim.simulate import SimSettings
+        settings = SimSettings(
+            periods=args.periods,
+            model=ModelSettings(timestep=args.timestep, solref=tuple(args.solref), cone=args.cone),
+            gains=TrackingGains(kp=args.kp if len(args.kp) == 3 else args.kp[0],
+                                kd=args.kd if len(args.kd) == 3 else args.kd[0],
+                                trunk_kp=args.trunk_kp, trunk_kd=args.trunk_kd))
+    except ImportError as exc:
+        print(f"bipgait simulate: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except SimSettingsError as exc:
+        print(f"bipgait simulate: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if not (args.speed > 0):
+        print(f"bipgait simulate: --speed must be a positive number, got {args.speed}",
+              file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        robot = load_robot(args.robot or packaged_robot_file())
+    except (OSError, RobotConfigError) as exc:
+        print(f"bipgait simulate: cannot load the robot file: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    solver = GaitSolver(robot, GaitOptions(knots_ds=args.knots_ds, knots_ss=args.knots_ss))
+    try:
+        cycle = solve_and_verify(solver, args.speed).cycle
+    except GaitFailure as exc:
+        print(f"bipgait simulate: no verified gait: {exc}", file=sys.stderr)
+        return EXIT_FOR_FAILURE.get(exc.reason, EXIT_FAILED)
+    run, metrics, extra = check_gait(cycle, settings, build(robot, settings.model),
+                                     solver.options.as_dict())
+    report.write_outputs(run, metrics, Path(args.out), extra, animation=not args.no_animation)
+    tr, inv = metrics["tracking"], extra["inverse_dynamics"]
+    fate = (f"FELL at {metrics['fall_time_s']:.2f} s (period {metrics['fall_period']:.2f}: "
+            f"{metrics['fall_reason']})" if metrics["fell"] else f"walked {args.periods} periods")
+    print(f"{args.speed} m/s: {fate}; speed {metrics['speed']['achieved_m_s']:.3f} m/s, max "
+          f"tracking error {tr['max_abs_rad']:.3f} rad, slip {metrics['slip']['total_m']:.3f} m, "
+          f"mid-swing scuffs {metrics['contact']['scuffs']['count']}; mj_inverse agrees to "
+          f"{inv['max_abs_torque_error_Nm']:.1e} N m; wrote {args.out}")
+    return EXIT_FAILED if metrics["fell"] else EXIT_OK
+
+
 # --- registration ------------------------------------------------------------------
 SUBCOMMANDS = [
     add_solve_parser,
     add_atlas_parser,
     add_request_parser,
     add_replay_parser,
+    add_simulate_parser,
 ]
 
 
