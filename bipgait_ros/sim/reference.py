@@ -70,3 +70,22 @@ def apply_sole_wrenches(mujoco, model, data, sole_sites, wrenches, qfrc: np.ndar
         rot = data.site_xmat[site].reshape(3, 3)
         mujoco.mj_applyFT(model, data, rot @ w[:3], rot @ w[3:], data.site_xpos[site],
                           int(model.site_bodyid[site]), qfrc)
+
+
+def paper_q(qpos: np.ndarray) -> np.ndarray:
+    """(K, 9) paper coordinates (MODEL.md) of MuJoCo states ``qpos`` (K, 9), legs in
+    physical order (right leg's thigh, shin, foot as q4..q6, then the left leg's), as
+    ``plots.two_step_period`` lays a period out. The inverse of the ROS relations:
+
+        q3 = pi/2 - pitch, q_thigh = q3 - hip - pi, q_shin = q_thigh - knee,
+        q_foot = q_shin - ankle + pi/2    (hip, knee, ankle: ROS joint angles)
+    """
+    qpos = np.atleast_2d(np.asarray(qpos, dtype=float))
+    q3 = 0.5 * np.pi - qpos[:, 2]
+    out = [qpos[:, 0], qpos[:, 1], q3]
+    for first in (6, 3):  # right leg's joints are qpos[6:9], the left's qpos[3:6]
+        hip, knee, ankle = qpos[:, first], qpos[:, first + 1], qpos[:, first + 2]
+        thigh = q3 - hip - np.pi
+        shin = thigh - knee
+        out += [thigh, shin, shin - ankle + 0.5 * np.pi]
+    return np.stack(out, axis=1)
