@@ -37,7 +37,7 @@ from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify  # noqa: E40
 from bipgait_ros.gait.solve import GaitSolver  # noqa: E402
 from bipgait_ros.model.robot import load_robot  # noqa: E402
 from bipgait_ros.sim.check import check_gait  # noqa: E402
-from bipgait_ros.sim.controller import TrackingGains  # noqa: E402
+from bipgait_ros.sim.controller import DEFAULT_TRUNK, TrackingGains  # noqa: E402
 from bipgait_ros.sim.simulate import SimSettings  # noqa: E402
 
 KP_SCALES = (0.25, 0.5, 1.0, 2.0, 4.0)
@@ -178,8 +178,9 @@ def main() -> int:
     p.add_argument("--speeds", default="0.2:1.6:0.1", help="atlas speeds (START:STOP:STEP or list)")
     p.add_argument("--robustness-speeds", default="0.4,1.3")
     p.add_argument("--periods", type=int, default=10)
-    p.add_argument("--trunk-kp", type=float, default=0.0, help="trunk correction (default off)")
-    p.add_argument("--trunk-kd", type=float, default=0.0)
+    p.add_argument("--trunk-kp", type=float, default=DEFAULT_TRUNK[0],
+                   help=f"trunk correction (default {DEFAULT_TRUNK[0]:g}, the controller's)")
+    p.add_argument("--trunk-kd", type=float, default=DEFAULT_TRUNK[1])
     args = p.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -282,7 +282,7 @@ def _floats(count: tuple[int, ...]):
 
 
 def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
-    from bipgait_ros.sim.controller import DEFAULT_KD, DEFAULT_KP
+    from bipgait_ros.sim.controller import DEFAULT_KD, DEFAULT_KP, DEFAULT_TRUNK
     from bipgait_ros.sim.model import CONES, ModelSettings
 
     m = ModelSettings()
@@ -306,9 +306,11 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--kd", type=_floats((1, 3)), default=DEFAULT_KD, metavar="KD[,KD,KD]",
                    help="joint damping N m s/rad, one value or hip,knee,ankle (default "
                    + ",".join(f"{v:g}" for v in DEFAULT_KD) + ")")
-    p.add_argument("--trunk-kp", type=float, default=0.0,
-                   help="trunk pitch correction on the stance hips, N m/rad (default 0: off)")
-    p.add_argument("--trunk-kd", type=float, default=0.0, help="its damping, N m s/rad (default 0)")
+    p.add_argument("--trunk-kp", type=float, default=DEFAULT_TRUNK[0],
+                   help="trunk pitch correction on the stance hips, N m/rad (default "
+                   f"{DEFAULT_TRUNK[0]:g}; 0 = joint PD alone)")
+    p.add_argument("--trunk-kd", type=float, default=DEFAULT_TRUNK[1],
+                   help=f"its damping, N m s/rad (default {DEFAULT_TRUNK[1]:g})")
     p.add_argument("--timestep", type=float, default=m.timestep,
                    help=f"MuJoCo time step, s (default {m.timestep})")
     p.add_argument("--solref", type=_floats((2,)), default=m.solref, metavar="TIMECONST,DAMPRATIO",

@@ -33,7 +33,7 @@ from sensor_msgs.msg import JointState
 from bipgait_ros.export import ros_convention as rc
 from bipgait_ros.model.robot import RobotConfigError, load_robot
 from bipgait_ros.ros.streamer import topic_qos_profile
-from bipgait_ros.sim.controller import DEFAULT_KD, DEFAULT_KP, TrackingGains
+from bipgait_ros.sim.controller import DEFAULT_KD, DEFAULT_KP, DEFAULT_TRUNK, TrackingGains
 from bipgait_ros.sim.live import LiveTracker, ReferenceSample
 from bipgait_ros.sim.model import ModelSettings, SimSettingsError
 from bipgait_ros.sim.simulate import SimSettings
@@ -59,7 +59,7 @@ class SimNode(Node):
         m = ModelSettings()
         p = {
             "reference": "/bipgait", "robot_file": "", "kp": list(DEFAULT_KP),
-            "kd": list(DEFAULT_KD), "trunk_kp": 0.0, "trunk_kd": 0.0,
+            "kd": list(DEFAULT_KD), "trunk_kp": DEFAULT_TRUNK[0], "trunk_kd": DEFAULT_TRUNK[1],
             "timestep": m.timestep, "solref": list(m.solref), "cone": m.cone,
         }
         for name, default in p.items():

@@ -65,7 +65,7 @@ class LiveTracker:
         self.settings = settings
         self.biped = build(robot, settings.model)
         self.data = mujoco.MjData(self.biped.model)
-        self.controller = TrackingController(settings.gains, self.biped.torque_limits())
+        self.controller = TrackingController(settings.gains, self.biped)
         self._geom_point = {g: CONTACT_POINTS.index(p)
                             for g, p in self.biped.contact_geoms().items()}
         self._soles = [self.biped.site("l_sole"), self.biped.site("r_sole")]
@@ -101,9 +101,9 @@ class LiveTracker:
         while self.t + 0.5 * dt <= ref.t:
             w = 1.0 if span <= 0 else min(1.0, (self.t - self.last.t) / span)
             qpos, qvel, ctrl = ((1.0 - w) * x + w * y for x, y in zip(a, b))
-            _, self.tau = self.controller.torques(d.qpos, d.qvel, qpos, qvel, ctrl, ref.contact)
-            d.ctrl[:] = self.tau
+            _, d.ctrl[:] = self.controller.command(d.qpos, d.qvel, qpos, qvel, ctrl, ref.contact)
             self.mujoco.mj_step(m, d)
+            self.tau = d.actuator_force.copy()
             self.t += dt
             self.steps += 1
         self.last = ref

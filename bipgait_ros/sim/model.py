@@ -169,9 +169,14 @@ def mjcf(robot: RobotParams, settings: ModelSettings = ModelSettings()) -> str:
       </body>"""
 
     torque = {"hip": lim.torque_hip, "knee": lim.torque_knee, "ankle": lim.torque_ankle}
+    # Joint servos: force = ctrl + biasprm . (1, q, dq), clamped to the torque limit. The
+    # controller sets biasprm = (0, -Kp, -Kd) and ctrl = feedforward + Kp q_ref + Kd dq_ref,
+    # so MuJoCo applies the PD law itself and the implicit integrators treat its damping
+    # implicitly (stable at high gains and coarse steps), as a drive's fast inner loop.
     motors = "\n    ".join(
-        f'<motor name="{j}" joint="{j}" gear="1" ctrllimited="true" '
-        f'ctrlrange="{-torque[j.split("_")[1]]!r} {torque[j.split("_")[1]]!r}"/>'
+        f'<general name="{j}" joint="{j}" gear="1" biastype="affine" gainprm="1" '
+        f'biasprm="0 0 0" ctrllimited="false" forcelimited="true" '
+        f'forcerange="{-torque[j.split("_")[1]]!r} {torque[j.split("_")[1]]!r}"/>'
         for j in JOINT_NAMES)
     return f"""<mujoco model="{r.name} (generated from the robot file sha256 {r.source_sha256[:16]})">
   <compiler angle="radian" inertiafromgeom="false" autolimits="false"/>
@@ -230,7 +235,7 @@ class BipedModel:
         """(6,) |u| bounds in JOINT_NAMES order."""
         import numpy as np
 
-        return np.asarray(self.model.actuator_ctrlrange[:, 1], dtype=float).copy()
+        return np.asarray(self.model.actuator_forcerange[:, 1], dtype=float).copy()
 
 
 def build(robot: RobotParams, settings: ModelSettings = ModelSettings()) -> BipedModel:

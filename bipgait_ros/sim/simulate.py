@@ -55,7 +55,7 @@ class SimRun:
 
     ``qpos``/``qvel`` (K, 9) the robot's state at the start of each step, ``ref``
     the reference at the same instants, ``tau_cmd``/``tau`` (K, 6) commanded and applied
-    (saturated) torques, ``point_force`` (K, 4, 3) world force of the ground on each
+    (saturated, MuJoCo's actuator forces) torques, ``point_force`` (K, 4, 3) world force of the ground on each
     contact sphere (CONTACT_POINTS order), ``point_slip_speed`` (K, 4) horizontal speed
     of each sphere's material point at its contact, ``point_xz`` (K, 4, 2) where heel and
     toe points are.
@@ -121,7 +121,7 @@ def simulate(cycle: GaitCycle, settings: SimSettings = SimSettings(),
     dt = settings.model.timestep
     n = int(round(settings.periods * period.period / dt))
     ref = mujoco_trajectory(sample(period, np.arange(n) * dt, loop=True))
-    controller = TrackingController(settings.gains, biped.torque_limits())
+    controller = TrackingController(settings.gains, biped)
 
     geom_point = {g: CONTACT_POINTS.index(p) for g, p in biped.contact_geoms().items()}
     point_sites = [biped.site(p) for p in CONTACT_POINTS]
@@ -156,10 +156,10 @@ def simulate(cycle: GaitCycle, settings: SimSettings = SimSettings(),
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_GEOM, geom, vel6, 0)
             # material point at the sphere's bottom: v_centre + w x (0, 0, -r)
             slip[k, j] = abs(vel6[3] - radius * vel6[1])
-        tau_cmd[k], tau[k] = controller.torques(d.qpos, d.qvel, ref.qpos[k], ref.qvel[k],
-                                                ref.ctrl[k], ref.contact[k])
-        d.ctrl[:] = tau[k]
+        tau_cmd[k], d.ctrl[:] = controller.command(d.qpos, d.qvel, ref.qpos[k], ref.qvel[k],
+                                                   ref.ctrl[k], ref.contact[k])
         mujoco.mj_step(m, d)
+        tau[k] = d.actuator_force  # the servo's force at the step's start, clamped
     rows = k if fell else n
     cut = lambda a: a[:rows]  # noqa: E731 - one slice for every log
     return SimRun(

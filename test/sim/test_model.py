@@ -48,7 +48,7 @@ def _check_against(robot, biped):
               "ankle": robot.limits.torque_ankle}
     for i, name in enumerate(JOINT_NAMES):
         assert mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i) == name
-        assert tuple(m.actuator_ctrlrange[i]) == (-limits[name.split("_")[1]], limits[name.split("_")[1]])
+        assert tuple(m.actuator_forcerange[i]) == (-limits[name.split("_")[1]], limits[name.split("_")[1]])
         lo, hi = getattr(robot.limits, name.split("_")[1])
         j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
         assert tuple(m.jnt_range[j]) == pytest.approx((-hi, -lo))  # ROS sign: -(paper angle)
@@ -74,7 +74,7 @@ def test_a_changed_robot_file_changes_the_model(robot, tmp_path):
     _check_against(other, after)
     assert after.robot_sha256 != before.robot_sha256 and after.robot_sha256[:16] in after.xml
     assert after.model.body_mass[after.body("trunk")] == 70.0
-    assert after.model.actuator_ctrlrange[0, 1] == 300.0
+    assert after.model.actuator_forcerange[0, 1] == 300.0
 
 
 def test_forward_kinematics_puts_heels_and_toes_where_the_paper_model_does(cycle_04):

@@ -43,7 +43,8 @@ def test_simulate_at_0_4_writes_its_outputs(tmp_path, venv_bin, ros_env):
     assert all(torque["peak_abs_Nm"][j] <= torque["limits_Nm"][j] + 1e-9 for j in torque["limits_Nm"])
     assert res["energy"]["total_J"] > 0
     assert doc["inverse_dynamics"]["max_abs_torque_error_Nm"] < 1e-6
-    assert doc["settings"]["gains"]["kp"] == [3000.0, 3000.0, 1000.0]
+    assert doc["settings"]["gains"] == {"kp": [3000.0, 3000.0, 1000.0], "kd": [60.0, 60.0, 10.0],
+                                        "trunk_kp": 8000.0, "trunk_kd": 400.0}
     for name in ("joints.png", "ground_forces.png"):
         assert (out / name).stat().st_size > 10_000
     with Image.open(out / "animation.gif") as gif:
@@ -51,7 +52,8 @@ def test_simulate_at_0_4_writes_its_outputs(tmp_path, venv_bin, ros_env):
 
 
 def test_zero_gains_fall_and_the_fall_is_reported(cycle_04):
-    run = simulate(cycle_04, SimSettings(periods=2, gains=TrackingGains(kp=0.0, kd=0.0)))
+    off = TrackingGains(kp=0.0, kd=0.0, trunk_kp=0.0, trunk_kd=0.0)
+    run = simulate(cycle_04, SimSettings(periods=2, gains=off))
     assert run.fell and run.fall_time is not None
     assert run.fall_time < 2 * run.period.period
     assert run.t.shape[0] == pytest.approx(run.fall_time / run.dt, abs=1)
@@ -79,3 +81,36 @@ def test_bad_simulate_arguments_say_what_is_valid(args, words, tmp_path, capsys)
     assert code == 2
     assert words in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_the_servo_applies_the_pd_law_clamped(robot):
+    """MuJoCo's affine servos apply tau_ref + Kp (q_ref - q) + Kd (dq_ref - dq), clamped."""
+    import mujoco
+
+    from bipgait_ros.sim.controller import TrackingController
+    from bipgait_ros.sim.model import build
+
+    biped = build(robot)
+    ctl = TrackingController(TrackingGains(kp=(3000.0, 2000.0, 1000.0), kd=(50.0, 40.0, 5.0),
+                                           trunk_kp=0.0, trunk_kd=0.0), biped)
+    rng = np.random.default_rng(3)
+    d = mujoco.MjData(biped.model)
+    for scale in (0.01, 0.5):  # inside the limits, then saturating
+        q, dq = rng.normal(0, scale, 9), rng.normal(0, 10 * scale, 9)
+        ref_q, ref_dq, ff = rng.normal(0, scale, 9), rng.normal(0, 10 * scale, 9), rng.normal(0, 50, 6)
+        tau_cmd, ctrl = ctl.command(q, dq, ref_q, ref_dq, ff, (True, True))
+        want = ff + np.array([3000, 2000, 1000] * 2) * (ref_q[3:] - q[3:]) \
+            + np.array([50, 40, 5] * 2) * (ref_dq[3:] - dq[3:])
+        assert np.allclose(tau_cmd, want)
+        d.qpos[:], d.qvel[:], d.ctrl[:] = q, dq, ctrl
+        mujoco.mj_forward(biped.model, d)
+        limits = biped.torque_limits()
+        assert np.allclose(d.actuator_force, np.clip(want, -limits, limits))
+    assert np.any(np.abs(want) > limits)  # the second case did saturate
+
+
+def test_the_trunk_correction_holds_the_trunk(cycle_04):
+    runs = {tk: simulate(cycle_04, SimSettings(periods=1, gains=TrackingGains(trunk_kp=tk, trunk_kd=tk / 20)))
+            for tk in (0.0, 8000.0)}
+    err = {tk: np.abs(r.qpos[:, 2] - r.ref.qpos[:, 2]).max() for tk, r in runs.items()}
+    assert err[8000.0] < 0.5 * err[0.0], err
