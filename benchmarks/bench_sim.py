@@ -116,44 +116,49 @@ def stamp() -> dict:
             "load_1min": os.getloadavg()[0], "cpus": os.cpu_count()}
 
 
+def gaits(solver: GaitSolver, speeds: str, table: str, rows: list, lines: list, columns: int):
+    """(speed, cycle) of each speed that solves; a failure becomes a row (and a line of
+    the table) of its own."""
+    for v in parse_speeds(speeds):
+        cycle, failure = solve_cold(solver, v)
+        if cycle is None:
+            print(f"{table} {v}: {failure}", file=sys.stderr)
+            rows.append({"speed": v, "failure": failure})
+            lines.append([f"{v:.1f}", "no verified gait: " + failure.split(":")[0]]
+                         + [""] * (columns - 2))
+        else:
+            yield v, cycle
+
+
+def write_table(out: Path, name: str, doc: dict, header: list[str], lines: list[list[str]]) -> None:
+    (out / f"{name}.json").write_text(json.dumps({**stamp(), **doc}, indent=2) + "\n")
+    (out / f"{name}.md").write_text(md_table(header, lines))
+
+
 def run_atlas(args, solver, out: Path) -> None:
     rows, lines = [], []
     settings = base_settings(args)
-    for v in parse_speeds(args.speeds):
-        cycle, failure = solve_cold(solver, v)
-        if cycle is None:
-            rows.append({"speed": v, "failure": failure})
-            lines.append([f"{v:.1f}", "no verified gait", "", "", "", "", "", "", ""])
-            print(f"atlas {v}: {failure}", file=sys.stderr)
-            continue
+    for v, cycle in gaits(solver, args.speeds, "atlas", rows, lines, 9):
         _, metrics, extra = check_gait(cycle, settings, gait_options=solver.options.as_dict())
         r = {"speed": v, **row_of(metrics, extra, settings)}
         rows.append(r)
         lines.append([f"{v:.1f}", fate(r, args.periods), f"{r['speed_achieved_m_s']:.3f}",
                       f"{r['max_tracking_error_rad']:.3f}", f"{r['rms_tracking_error_rad']:.4f}",
-                      f"{r['slip_m']:.3f}",
-                      f"{r['scuffs']} ({r['max_scuff_impulse_Ns']:.1f})",
+                      f"{r['slip_m']:.3f}", f"{r['scuffs']} ({r['max_scuff_impulse_Ns']:.1f})",
                       f"{100 * r['ds_share_ref']:.1f} / {100 * r['ds_share_sim']:.1f}",
                       f"{r['inverse_max_abs_error_Nm']:.1e}"])
         print(f"atlas {v}: {lines[-1]}", file=sys.stderr, flush=True)
-    doc = {**stamp(), "periods": args.periods, "gait_options": solver.options.as_dict(),
-           "settings": settings.as_dict(), "rows": rows}
-    (out / "atlas_sim.json").write_text(json.dumps(doc, indent=2) + "\n")
-    header = ["V (m/s)", f"N = {args.periods} periods", "speed (m/s)", "max err (rad)",
-              "RMS err (rad)", "slip (m)", "mid-swing scuffs (max N s)",
-              "DS % ref / sim", "mj_inverse (N m)"]
-    (out / "atlas_sim.md").write_text(md_table(header, lines))
+    write_table(out, "atlas_sim", {"periods": args.periods, "gait_options": solver.options.as_dict(),
+                                   "settings": settings.as_dict(), "rows": rows},
+                ["V (m/s)", f"N = {args.periods} periods", "speed (m/s)", "max err (rad)",
+                 "RMS err (rad)", "slip (m)", "mid-swing scuffs (max N s)", "DS % ref / sim",
+                 "mj_inverse (N m)"], lines)
 
 
 def run_robustness(args, solver, out: Path) -> None:
     rows, lines = [], []
     base = base_settings(args)
-    for v in parse_speeds(args.robustness_speeds):
-        cycle, failure = solve_cold(solver, v)
-        if cycle is None:
-            print(f"robustness {v}: {failure}", file=sys.stderr)
-            rows.append({"speed": v, "failure": failure})
-            continue
+    for v, cycle in gaits(solver, args.robustness_speeds, "robustness", rows, lines, 8):
         for group, label, settings in variants(base):
             _, metrics, extra = check_gait(cycle, settings, gait_options=solver.options.as_dict())
             r = {"speed": v, "group": group, "variant": label, **row_of(metrics, extra, settings)}
@@ -163,12 +168,11 @@ def run_robustness(args, solver, out: Path) -> None:
                           f"{r['scuffs']} ({r['max_scuff_impulse_Ns']:.1f})",
                           f"{r['saturated_steps']}"])
             print(f"robustness {v}: {lines[-1]}", file=sys.stderr, flush=True)
-    doc = {**stamp(), "periods": args.periods, "gait_options": solver.options.as_dict(),
-           "base_settings": base.as_dict(), "rows": rows}
-    (out / "robustness_sim.json").write_text(json.dumps(doc, indent=2) + "\n")
-    header = ["V (m/s)", "varied", "value", f"N = {args.periods} periods", "max err (rad)",
-              "slip (m)", "mid-swing scuffs (max N s)", "saturated steps"]
-    (out / "robustness_sim.md").write_text(md_table(header, lines))
+    write_table(out, "robustness_sim", {"periods": args.periods,
+                                        "gait_options": solver.options.as_dict(),
+                                        "base_settings": base.as_dict(), "rows": rows},
+                ["V (m/s)", "varied", "value", f"N = {args.periods} periods", "max err (rad)",
+                 "slip (m)", "mid-swing scuffs (max N s)", "saturated steps"], lines)
 
 
 def main() -> int:
