@@ -45,6 +45,9 @@ CONTACT_N = 1.0
 """A reference foot wrench with a normal force above this (N) is a foot in contact."""
 PENDING_MAX = 50
 """Incomplete stamps kept (a quarter second at 200 Hz)."""
+QUEUE_DEPTH = 400
+"""Reference messages queued per topic (2 s at 200 Hz): a node that falls behind (a busy
+machine) catches up instead of losing samples."""
 
 
 def _stamp_ns(msg) -> int:
@@ -78,9 +81,10 @@ class SimNode(Node):
         self._reported_fall = False
         prefix = get("reference").rstrip("/") + "/"
         for suffix, kind in TOPICS.items():
+            qos = topic_qos_profile(suffix)
+            qos.depth = QUEUE_DEPTH
             self.create_subscription(kind, prefix + suffix,
-                                     lambda msg, s=suffix: self._on_reference(s, msg),
-                                     topic_qos_profile(suffix))
+                                     lambda msg, s=suffix: self._on_reference(s, msg), qos)
         self.pubs = {s: self.create_publisher(kind, "~/" + s, topic_qos_profile(s))
                      for s, kind in TOPICS.items()}
         self.get_logger().info(f"tracking the stream of {prefix}* in MuJoCo (dt "
@@ -120,7 +124,8 @@ class SimNode(Node):
         restarts = self.tracker.restarts
         state = self.tracker.track(ref)
         if self.tracker.restarts != restarts:
-            self.get_logger().info(f"(re)started from the reference at t = {ref.t:.3f} s")
+            self.get_logger().info(f"(re)started from the reference at t = {ref.t:.3f} s "
+                                   f"(restart {self.tracker.restarts})")
             self._reported_fall = False
         if self.tracker.fell_at is not None and not self._reported_fall:
             self.get_logger().warning(f"the simulated robot fell at t = {self.tracker.fell_at:.3f} s")

@@ -86,12 +86,12 @@ class TrackingController:
         vectors at the same instant; ``ref_contact`` (2,) its (left, right) contacts.
         MuJoCo applies the commanded torque clamped to the limits.
         """
-        extra = self._trunk(qpos, qvel, ref_qpos, ref_qvel, ref_contact)
+        extra = self.trunk_torques(qpos, qvel, ref_qpos, ref_qvel, ref_contact)
         ctrl = ref_ctrl + self.kp * ref_qpos[3:] + self.kd * ref_qvel[3:] + extra
         return ctrl - self.kp * qpos[3:] - self.kd * qvel[3:], ctrl
 
-    def _trunk(self, qpos, qvel, ref_qpos, ref_qvel, ref_contact) -> np.ndarray:
-        """The trunk correction's hip torques (zero when off)."""
+    def trunk_torques(self, qpos, qvel, ref_qpos, ref_qvel, ref_contact) -> np.ndarray:
+        """(6,) the trunk correction's hip torques (zero when off)."""
         tau = np.zeros(6)
         g = self.gains
         if g.trunk_kp or g.trunk_kd:

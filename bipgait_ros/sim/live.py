@@ -10,7 +10,8 @@ MuJoCo step) and returns the simulated robot as a one-sample
 it with the same message builders as the reference stream.
 
 The first sample (and any sample more than ``MAX_GAP_S`` after, or before, the
-previous one: a new stream) puts the robot in the reference's state.
+previous one: a new stream, or a hole in it) puts the robot in the reference's state;
+``restarts`` counts them.
 """
 from __future__ import annotations
 
@@ -24,8 +25,10 @@ from bipgait_ros.sim.controller import TrackingController
 from bipgait_ros.sim.model import CONTACT_POINTS, build
 from bipgait_ros.sim.simulate import SimSettings, contact_point_forces
 
-MAX_GAP_S = 0.5
-"""A reference sample this long after (or any time before) the last one restarts."""
+MAX_GAP_S = 0.05
+"""A reference sample this long after (or any time before) the last one restarts: the
+stream skipped samples (a publisher more than 0.1 s late skips, ros/streamer.py) or
+restarted, and interpolating across the hole would track a motion nobody sent."""
 
 
 @dataclass(frozen=True)
@@ -97,15 +100,21 @@ class LiveTracker:
             return self.state()
         m, d, dt = self.biped.model, self.data, self.settings.model.timestep
         a, b = self.last.mujoco(), ref.mujoco()
-        span = ref.t - self.last.t
-        while self.t + 0.5 * dt <= ref.t:
-            w = 1.0 if span <= 0 else min(1.0, (self.t - self.last.t) / span)
-            qpos, qvel, ctrl = ((1.0 - w) * x + w * y for x, y in zip(a, b))
-            _, d.ctrl[:] = self.controller.command(d.qpos, d.qvel, qpos, qvel, ctrl, ref.contact)
-            self.mujoco.mj_step(m, d)
+        n = int(np.floor((ref.t - self.t) / dt + 0.5))
+        if n > 0:
+            # the reference at each MuJoCo step, interpolated between the two samples
+            span = ref.t - self.last.t
+            w = np.clip((self.t + dt * np.arange(n) - self.last.t) / span, 0.0, 1.0)[:, None] \
+                if span > 0 else np.ones((n, 1))
+            qpos, qvel, ctrl = (x + w * (y - x) for x, y in zip(a, b))
+            ctl = self.controller
+            servo = ctrl + ctl.kp * qpos[:, 3:] + ctl.kd * qvel[:, 3:]  # the state-free part
+            for k in range(n):
+                d.ctrl[:] = servo[k] + ctl.trunk_torques(d.qpos, d.qvel, qpos[k], qvel[k], ref.contact)
+                self.mujoco.mj_step(m, d)
+            self.t += n * dt
+            self.steps += n
             self.tau = d.actuator_force.copy()
-            self.t += dt
-            self.steps += 1
         self.last = ref
         s, q = self.settings, d.qpos
         if self.fell_at is None and (q[1] < b[0][1] - s.fall_drop

@@ -78,14 +78,18 @@ def test_bipgait_sim_tracks_the_stream(bipgait_node, call_get_gait, ros_node, si
     assert proc.poll() is None, log_path.read_text()
     assert got["js"], "bipgait_sim published nothing:\n" + log_path.read_text()
 
-    # one simulated sample per reference sample, with the reference's stamp
+    # simulated samples carry the stamps of reference samples (on a busy machine the
+    # node may lag behind the stream: at least 1 s of it within the 6 s listened to)
     ref = {_stamp(m): m for m in got["ref_js"]}
     ref_od = {_stamp(m): m for m in got["ref_od"]}
     sim = [m for m in got["js"] if _stamp(m) in ref]
-    assert len(sim) > 0.5 * LISTEN_S * 200.0, (len(sim), len(got["js"]), len(ref))
+    assert len(sim) >= 200 and len(sim) >= 0.9 * len(got["js"]), (len(sim), len(got["js"]), len(ref))
+    assert np.all(np.diff([_stamp(m) for m in sim]) > 0)
     sim = sim[40:]  # the first 0.2 s after the (re)start: the contacts settle
     err = np.array([np.subtract(m.position, ref[_stamp(m)].position) for m in sim])
-    assert np.abs(err).max() < 0.25, np.abs(err).max(axis=0)
+    gaps = np.diff(sorted(ref)).max() * 1e-9
+    assert np.abs(err).max() < 0.25, (np.abs(err).max(axis=0), f"largest gap in the "
+                                      f"reference stream {gaps:.3f} s", log_path.read_text())
     assert list(sim[0].name) == list(ref[_stamp(sim[0])].name)
     # it walks: the simulated base stays up and advances with the reference
     od = [m for m in got["od"] if _stamp(m) in ref_od][40:]
