@@ -46,14 +46,18 @@ setup(
         ("share/" + package_name + "/urdf", [generated_urdf()]),
     ],
     install_requires=["setuptools"],
-    # bipgait sweep (design studies on Dask); scripts/setup.sh installs these pins too.
-    extras_require={"sweep": ["dask==2026.8.0", "distributed==2026.8.0", "bokeh==3.9.2",
+    # Optional extras, pinned in requirements.txt and installed by scripts/setup.sh too:
+    # the MuJoCo closed-loop check (bipgait_ros.sim, `bipgait simulate`, bipgait_sim) and
+    # design studies on Dask (`bipgait sweep`).
+    extras_require={"sim": ["mujoco==4.0.0"],
+                    "sweep": ["dask==2026.8.0", "distributed==2026.8.0", "bokeh==3.9.2",
                               "pandas==3.1.2", "pyarrow==26.0.1"]},
     zip_safe=False,
     entry_points={
         "console_scripts": [
             "bipgait_node = bipgait_ros.ros.node:main",
             "bipgait = bipgait_ros.cli:main",
+            "bipgait_sim = bipgait_ros.ros.sim_node:main",
         ],
     },
 )
