@@ -151,6 +151,8 @@ def _persist(task: VariantTask, entry: AtlasEntry) -> dict:
     gdir = Path(task.out) / _row(task, entry.speed)["gait_dir"]
     row = _row(task, entry.speed)
     row.update(warm_from=entry.warm_from, solve_time_s=entry.wall_time_s)
+    for debris in gdir.glob(".*.tmp"):  # of an atomic write whose process was killed
+        debris.unlink(missing_ok=True)
     if entry.result is not None:
         (gdir / REJECTED_FILE).unlink(missing_ok=True)
         write_gait_directory(gdir, entry.result, task.variant.robot_sha256, plots=task.gait_plots)

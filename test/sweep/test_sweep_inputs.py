@@ -79,9 +79,12 @@ def test_the_command_line_exits_2_with_the_message(tmp_path):
                           env=env, timeout=120)
     assert done.returncode == 2
     assert "'links.trunk.mas' is not a numeric field" in done.stderr and "links.trunk.mass" in done.stderr
-    done = subprocess.run(base + ["--vary", "links.trunk.mass=60", "--heatmap-speed", "1.3"],
-                          capture_output=True, text=True, env=env, timeout=120)
+    done = subprocess.run(base + ["--vary", "links.trunk.mass=60", "--vary", "ground.friction=0.5",
+                                  "--heatmap-speed", "1.3"], capture_output=True, text=True, env=env, timeout=120)
     assert done.returncode == 2 and "--heatmap-speed 1.3: must be one of the --speeds (0.9, 1)" in done.stderr
+    done = subprocess.run(base + ["--vary", "links.trunk.mass=60", "--heatmap-speed", "0.9"],
+                          capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 2 and "the heat map is drawn over two varied fields" in done.stderr
     assert not (tmp_path / "o").exists()
 
 

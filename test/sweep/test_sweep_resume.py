@@ -53,9 +53,10 @@ def test_an_interrupted_sweep_resumes_with_only_the_missing_speeds(tmp_path):
     rows = {name: json.loads(p.read_text()) for name, p in after.items()}
     assert all(r["verified"] for r in rows.values())
     assert rows["v0.900"]["warm_from"] == 1.0  # warm from the speed the first run solved
-    gdir = after["v0.900"].parent
-    assert {p.name for p in gdir.iterdir()} == {"gait.json", "samples.csv", "solution.json", "row.json",
-                                                 "stick_diagram.png", "torques.png", "ground_forces.png"}
+    # every gait directory as `bipgait solve` writes it, and no debris of the killed writes
+    for gdir in (p.parent for p in after.values()):
+        assert {p.name for p in gdir.iterdir()} == {"gait.json", "samples.csv", "solution.json", "row.json",
+                                                     "stick_diagram.png", "torques.png", "ground_forces.png"}
     table = pd.read_parquet(out / "sweep.parquet")
     assert table["verified"].all() and len(table) == 3
     assert (out / "sweep_vs_speed.png").is_file()
