@@ -155,3 +155,37 @@ def test_rest_stance_is_static_with_both_feet_flat_side_by_side():
     assert rest.forces[1] > 0.05 * robot.weight * 0.99 and rest.forces[7] > 0.05 * robot.weight * 0.99
     knees = (rest.q[4] - rest.q[3], rest.q[7] - rest.q[6])
     assert max(knees) <= -0.2 + 1e-6
+
+
+def test_walk_exports_one_continuous_ros_stream_and_bag(solved, tmp_path):
+    """The ROS export of a walk: stamps increase, odometry advances by each step's own
+    length without a jump, legs alternate, and the non-looping bag reads back."""
+    from bipgait_ros.export.bag import read_bag, write_gait_bag
+    from bipgait_ros.export.ros_convention import ros_period_from_walk
+
+    _, a, b, tr = solved
+    walk = Walk()
+    walk.extend([Step.from_cycle(a), Step.from_cycle(a), tr, Step.from_cycle(b)])
+    period = ros_period_from_walk(walk.steps, walk.x_offsets)
+    assert np.all(np.diff(period.t) > 0) and period.t[-1] == pytest.approx(walk.duration)
+    dt = np.diff(period.t)
+    dx = np.diff(period.base_pose[:, 0])
+    assert np.all(np.abs(dx) <= 1.01 * np.abs(period.base_rate[:, 0]).max() * dt + 1e-9)  # no odometry jump
+    for values, rates in ((period.position, period.velocity), (period.velocity, period.acceleration)):
+        jumps = np.abs(np.diff(values, axis=0)).max(axis=0)  # what the derivatives allow over one sample
+        assert np.all(jumps <= 1.05 * np.abs(rates).max(axis=0) * dt.max() + 1e-6)
+    # efforts: across a junction no larger a change than between samples inside the steps
+    junction_samples = np.cumsum([len(s.t) - 1 for s in walk.steps])[:-1]
+    effort_steps = np.abs(np.diff(period.effort, axis=0)).max(axis=1)
+    around = np.concatenate([junction_samples - 1, junction_samples])
+    inside = np.delete(effort_steps, around)
+    assert effort_steps[around].max() <= inside.max()
+    # the right leg is the stance leg in even steps, the left in odd ones
+    mid = [np.searchsorted(period.t, t0 + 0.5 * s.step_time) for t0, s in zip(walk.start_times, walk.steps)]
+    assert [bool(period.r_contact[i]) for i in mid] == [True, False, True, False]
+    bag = write_gait_bag(period, tmp_path, "walk_bag", rate_hz=200.0, start_time_ns=10**9, loop=False)
+    stamps = [m.log_time_ns for m in read_bag(bag, topics=["/bipgait/base_odom"])]
+    assert np.all(np.diff(stamps) > 0)
+    assert stamps[-1] - stamps[0] == pytest.approx(walk.duration * 1e9, abs=1e3)
+    odom = [m.msg.pose.pose.position.x for m in read_bag(bag, topics=["/bipgait/base_odom"])]
+    assert odom[-1] == pytest.approx(period.base_pose[-1, 0], abs=1e-9)
