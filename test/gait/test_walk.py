@@ -189,3 +189,18 @@ def test_walk_exports_one_continuous_ros_stream_and_bag(solved, tmp_path):
     assert stamps[-1] - stamps[0] == pytest.approx(walk.duration * 1e9, abs=1e3)
     odom = [m.msg.pose.pose.position.x for m in read_bag(bag, topics=["/bipgait/base_odom"])]
     assert odom[-1] == pytest.approx(period.base_pose[-1, 0], abs=1e-9)
+
+
+@pytest.mark.parametrize("plan, message", [
+    ("0:0.4,3:0.8", "ends with a stop"),
+    ("0:2.5,3:0", "out of range"),
+    ("0:nan,3:0", "finite"),
+])
+def test_bipgait_walk_refuses_bad_plans_before_solving(plan, message, tmp_path):
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "bipgait_ros.cli", "walk", "--plan", plan, "--out", str(tmp_path / "w")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+    assert not (tmp_path / "w").exists()  # nothing written
