@@ -255,13 +255,7 @@ def add_walk_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run_walk(args: argparse.Namespace) -> int:
-    import json
-    from pathlib import Path
-
-    from bipgait_ros.export.bag import write_gait_bag
-    from bipgait_ros.export.files import atomic_write_text, write_gait_json, write_samples_csv
-    from bipgait_ros.export.plots import write_walk_plot
-    from bipgait_ros.export.ros_convention import ros_period_from_walk
+    from bipgait_ros.export.walk import write_walk
     from bipgait_ros.gait.nlp import GaitOptions
     from bipgait_ros.gait.pipeline import GaitFailure
     from bipgait_ros.gait.steps import StepSolvers
@@ -292,28 +286,13 @@ def run_walk(args: argparse.Namespace) -> int:
     except GaitFailure as exc:
         log(f"{exc.reason.replace('_', ' ')}: {exc}")
         return EXIT_FOR_FAILURE.get(exc.reason, EXIT_FAILED)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    for k, step in enumerate(walk.steps):
-        folder = out / "steps" / f"step_{k:03d}"
-        folder.mkdir(parents=True, exist_ok=True)
-        step.solution.notes.update({"kind": step.kind, "from_speed": step.from_speed, "to_speed": step.to_speed})
-        write_gait_json(folder / "gait.json", step, step.solution)
-        write_samples_csv(folder / "samples.csv", step)
-    check = walk.verify()
-    rows = walk.summary()
-    period = ros_period_from_walk(walk.steps, walk.x_offsets)
-    bag = write_gait_bag(period, out, "walk_bag", rate_hz=args.rate, start_time_ns=0, loop=False,
-                         custom_data={"bipgait.walk_plan": args.plan, "bipgait.walk_steps": str(len(walk.steps))})
-    write_walk_plot(rows, period, out)
-    atomic_write_text(out / "walk.json", json.dumps({
-        "plan": [{"step": k, "speed": v} for k, v in plan], "verification": check, "duration_s": walk.duration,
-        "distance_m": float(walk.x_offsets[-1] + walk.steps[-1].step_length), "bag": str(bag),
-        "model_sha256": robot.source_sha256, "options": solvers.options.as_dict(), "steps": rows,
-    }, indent=2) + "\n")
+    content = write_walk(walk, args.out, rate_hz=args.rate,
+                         extra={"plan": [{"step": k, "speed": v} for k, v in plan],
+                                "options": solvers.options.as_dict()})
+    check = content["verification"]
     kinds = " ".join(s.kind[0].upper() for s in walk.steps)
     log(f"{len(walk.steps)} steps ({kinds}), {walk.duration:.2f} s; "
-        f"{'verified' if check['passed'] else 'NOT verified: ' + '; '.join(check['failures'])}; wrote {out}")
+        f"{'verified' if check['passed'] else 'NOT verified: ' + '; '.join(check['failures'])}; wrote {args.out}")
     return EXIT_OK if check["passed"] else EXIT_FOR_FAILURE["verification_failed"]
 
 
