@@ -8,8 +8,8 @@ the walk, so what has been streamed stays valid.
 
 :class:`WalkPlanner` turns speed commands into steps. Cycles come from a cache of
 verified cycles (warm-started from the nearest speed solved); transitions are solved
-between cycle speeds on a grid (``speed_resolution``) and cached under (from speed, to
-speed, model hash, options). Where one transition cannot bridge A and B (it fails, or the
+between cycle speeds on a grid (``speed_resolution``), from the mean of their two cycles,
+and cached under (kind, from speed, to speed, model hash, options). Where one transition cannot bridge A and B (it fails, or the
 change exceeds ``max_speed_change``) the planner chains transitions through intermediate
 grid speeds; a start (from rest) or stop (to rest) is made at the nearest speed from which
 it is feasible, reached by transitions.
@@ -199,8 +199,11 @@ class WalkPlanner:
         if key in self.failed:
             raise GaitFailure("infeasible", self.failed[key])
         if key not in self.transitions:
-            # warm start from the cached step of the same kind nearest in speeds
-            same = [s for k, s in self.transitions.items() if k[0] == kind]
+            # Start and stop steps warm-start from the cached step of the same kind nearest
+            # in speeds (their guesses from the cycles are poor). Transitions do not: from
+            # the mean of their two cycles 0.4 -> 0.5 m/s took 78 iterations, warm from the
+            # 0.5 -> 0.6 optimum and its multipliers 251 (docs/WALKING.md).
+            same = [s for k, s in self.transitions.items() if k[0] == kind and kind != "transition"]
             warm = min(same, key=lambda s: abs(s.from_speed - a) + abs(s.to_speed - b)) if same else None
             self.log(f"{kind} {a:.2f} -> {b:.2f} m/s" + (" (warm)" if warm else ""))
             try:
