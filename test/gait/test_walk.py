@@ -15,7 +15,7 @@ from bipgait_ros.gait.phases import Phases
 from bipgait_ros.gait.steps import BoundaryState, Step, StepSolvers, rest_stance, solve_transition
 from bipgait_ros.gait.transitions import SWAP
 from bipgait_ros.gait.verify import TOLERANCES
-from bipgait_ros.gait.walk import JUNCTION_FAMILIES, Walk, WalkError, WalkPlanner, junction_mismatch, parse_plan
+from bipgait_ros.gait.walk import JUNCTION_FAMILIES, Walk, WalkError, WalkPlanner, parse_plan
 from bipgait_ros.model.dynamics import BipedDynamics
 from bipgait_ros.model.robot import load_robot
 
