@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, STOP_STEP, GaitNLP
-from bipgait_ros.gait.pipeline import solve_and_verify
+from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
 from bipgait_ros.gait.phases import Phases
 from bipgait_ros.gait.steps import BoundaryState, Step, StepSolvers, rest_stance, solve_transition
 from bipgait_ros.gait.transitions import SWAP
@@ -204,3 +204,39 @@ def test_bipgait_walk_refuses_bad_plans_before_solving(plan, message, tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and message in proc.stderr, proc.stderr
     assert not (tmp_path / "w").exists()  # nothing written
+
+
+class _RoutePlanner(WalkPlanner):
+    """The planner's routing with stand-in steps: one transition bridges at most 0.2 m/s,
+    starts reach at most 0.5 m/s, stops leave from at most 0.6 m/s."""
+
+    def __init__(self):
+        super().__init__(solvers=None, max_speed_change=0.4)
+
+    def transition(self, a, b):
+        if abs(b - a) > 0.2 + 1e-9:
+            raise GaitFailure("infeasible", f"{a} -> {b} too far")
+        return ("transition", a, b)
+
+    def start(self, b):
+        if b > 0.5 + 1e-9:
+            raise GaitFailure("infeasible", "too fast from rest")
+        return ("start", 0.0, b)
+
+    def stop(self, a):
+        if a > 0.6 + 1e-9:
+            raise GaitFailure("infeasible", "too fast to stop")
+        return ("stop", a, 0.0)
+
+
+def test_large_speed_changes_are_chained_through_intermediate_speeds():
+    planner = _RoutePlanner()
+    for a, b in ((0.4, 1.3), (1.3, 0.4), (0.8, 0.9)):
+        route = planner.bridge(a, b)
+        assert route[0][1] == a and route[-1][2] == b
+        assert all(x[2] == y[1] for x, y in zip(route, route[1:]))  # contiguous
+        assert all(abs(t[2] - t[1]) <= 0.2 + 1e-9 for t in route)
+    start = planner.start_to(1.0)
+    assert start[0] == ("start", 0.0, 0.5) and start[-1][2] == 1.0
+    stop = planner.stop_from(1.3)
+    assert stop[-1] == ("stop", 0.6, 0.0) and stop[0][1] == 1.3
