@@ -246,9 +246,9 @@ def add_walk_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--plan", required=True, help='e.g. "0:0.4,3:0.8,6:1.3,9:0.4,12:0"')
     p.add_argument("--out", required=True, help="output directory (created if needed)")
     add_model_arguments(p)
-    p.add_argument("--max-speed-change", type=float, default=0.4,
+    p.add_argument("--max-speed-change", type=float, default=0.2,
                    help="largest speed change one transition step is asked to make; larger "
-                   "changes are chained (default 0.4 m/s)")
+                   "changes are chained (default 0.2 m/s, measured feasible at 0.4 m/s)")
     p.add_argument("--rate", type=float, default=200.0, help="bag stream rate, Hz (default 200)")
     p.set_defaults(handler=run_walk)
     return p

@@ -160,7 +160,7 @@ class WalkPlanner:
     """
 
     def __init__(self, solvers: StepSolvers, min_speed: float = 0.2, max_speed: float = 1.6,
-                 speed_resolution: float = 0.1, max_speed_change: float = 0.4, log=lambda msg: None):
+                 speed_resolution: float = 0.1, max_speed_change: float = 0.2, log=lambda msg: None):
         self.solvers = solvers
         self.min_speed, self.max_speed = min_speed, max_speed
         self.resolution, self.max_change = speed_resolution, max_speed_change
