@@ -378,6 +378,68 @@ def run_sweep(args: argparse.Namespace) -> int:
           f"{len(outcome.rows)} verified" + "".join(f", {n} {k}" for k, n in sorted(reasons.items()))
           + f"; solved {outcome.solved} this run in {outcome.wall_time_s:.1f} s; wrote {study.out}")
     return EXIT_FAILED if outcome.task_failures else EXIT_OK
+# --- bipgait walk ------------------------------------------------------------------
+def add_walk_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "walk",
+        help="plan a walk from rest through speed commands to rest and write its steps",
+        description="Build a walk from a plan of speed commands (STEP:SPEED, at step index k "
+        "command v m/s; 0 stops; starting from rest): a start step, cycles, transition steps "
+        "(chained through intermediate speeds where needed) and a stop step, each an optimal "
+        "verified step. Writes steps/step_NNN/ (gait.json, samples.csv as bipgait solve), "
+        "walk.json, walk.png and one rosbag2 MCAP bag of the whole walk. Exit 0 when every "
+        "step and junction is verified.")
+    p.add_argument("--plan", required=True, help='e.g. "0:0.4,3:0.8,6:1.3,9:0.4,12:0"')
+    p.add_argument("--out", required=True, help="output directory (created if needed)")
+    add_model_arguments(p)
+    p.add_argument("--max-speed-change", type=float, default=0.2,
+                   help="largest speed change one transition step is asked to make; larger "
+                   "changes are chained (default 0.2 m/s, measured feasible at 0.4 m/s)")
+    p.add_argument("--rate", type=float, default=200.0, help="bag stream rate, Hz (default 200)")
+    p.set_defaults(handler=run_walk)
+    return p
+
+
+def run_walk(args: argparse.Namespace) -> int:
+    from bipgait_ros.export.walk import write_walk
+    from bipgait_ros.gait.nlp import GaitOptions
+    from bipgait_ros.gait.pipeline import GaitFailure
+    from bipgait_ros.gait.steps import StepSolvers
+    from bipgait_ros.gait.walk import WalkError, WalkPlanner, parse_plan, plan_walk
+    from bipgait_ros.model.robot import load_robot
+    from bipgait_ros.service.settings import ServiceSettings, packaged_robot_file
+
+    def log(message: str) -> None:
+        print(f"bipgait walk: {message}", file=sys.stderr)
+
+    defaults = ServiceSettings()
+    try:
+        plan = parse_plan(args.plan)
+        planner_speeds = (defaults.min_speed, defaults.max_speed)
+        if not args.max_speed_change > 0:
+            raise ValueError("--max-speed-change must be positive")
+    except ValueError as exc:
+        log(str(exc))
+        return EXIT_USAGE
+    robot = load_robot(args.robot or packaged_robot_file())
+    solvers = StepSolvers(robot, GaitOptions(knots_ds=args.knots_ds, knots_ss=args.knots_ss))
+    planner = WalkPlanner(solvers, *planner_speeds, max_speed_change=args.max_speed_change, log=log)
+    try:
+        walk = plan_walk(planner, plan)
+    except ValueError as exc:  # a command out of range, or a step that does not continue the walk
+        log(str(exc))
+        return EXIT_FAILED if isinstance(exc, WalkError) else EXIT_USAGE
+    except GaitFailure as exc:
+        log(f"{exc.reason.replace('_', ' ')}: {exc}")
+        return EXIT_FOR_FAILURE.get(exc.reason, EXIT_FAILED)
+    content = write_walk(walk, args.out, rate_hz=args.rate,
+                         extra={"plan": [{"step": k, "speed": v} for k, v in plan],
+                                "options": solvers.options.as_dict()})
+    check = content["verification"]
+    kinds = " ".join(s.kind[0].upper() for s in walk.steps)
+    log(f"{len(walk.steps)} steps ({kinds}), {walk.duration:.2f} s; "
+        f"{'verified' if check['passed'] else 'NOT verified: ' + '; '.join(check['failures'])}; wrote {args.out}")
+    return EXIT_OK if check["passed"] else EXIT_FOR_FAILURE["verification_failed"]
 
 
 # --- bipgait replay ----------------------------------------------------------------
@@ -641,6 +703,7 @@ SUBCOMMANDS = [
     add_solve_parser,
     add_atlas_parser,
     add_sweep_parser,
+    add_walk_parser,
     add_request_parser,
     add_replay_parser,
     add_bag_parser,

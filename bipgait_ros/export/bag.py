@@ -378,6 +378,7 @@ def write_gait_bag(
     compress: bool = False,
     trajectory: RosPeriod | None = None,
     robot: RobotParams | None = None,
+    loop: bool = True,
 ) -> Path:
     """Record ``n_periods`` periods of the gait, streamed at ``rate_hz``, as a rosbag2 bag
     ``<parent_dir>/<name>`` and return its path.
@@ -392,6 +393,8 @@ def write_gait_bag(
     :func:`ros_convention.trajectory_period`, the same as its answers' trajectory).
     ``robot``: the robot drawn by robot_description, TF and markers (default the
     period's own, ``period.robot``).
+    ``loop=False`` for a walk (:func:`ros_convention.ros_period_from_walk`): one pass,
+    both ends included, no repetition.
     Raises ValueError for a bad name or arguments, FileExistsError when the
     bag exists already; leaves nothing behind on failure.
     """
@@ -413,8 +416,8 @@ def write_gait_bag(
     if start_time_ns < 0:
         raise ValueError("start_time_ns must be >= 0")
 
-    times = stream_times(period, rate_hz, n_periods)
-    stream = sample(period, times, loop=True)
+    times = stream_times(period, rate_hz, n_periods, include_end=not loop)
+    stream = sample(period, times, loop=loop)
     stamps = [start_time_ns + int(round(float(t) * 1e9)) for t in times]
 
     topics = [
