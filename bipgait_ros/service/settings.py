@@ -28,6 +28,14 @@ PERIOD_SAMPLE_RATE_HZ = 1000.0
 ``gait.verify.sample_and_verify``): the highest ``trajectory_rate_hz``."""
 
 
+MAX_SPEED = 10.0
+"""The fastest max_speed accepted, m/s (the atlas reaches 1.6 m/s; walking ends near 3)."""
+MAX_STREAM_RATE_HZ = 10_000.0
+"""The fastest stream served (ten times the period's 1 kHz samples, interpolated)."""
+MAX_BAG_PERIODS = 100
+"""The most periods one bag records (100 periods at 1 kHz: about 650 000 messages)."""
+
+
 @dataclass(frozen=True)
 class ServiceSettings:
     """What the node is configured with (same names as its ROS parameters).
@@ -54,6 +62,7 @@ class ServiceSettings:
     prewarm_speeds: tuple = ()
     stream_on_success: bool = True
     bag_periods: int = 1
+    max_queued_solves: int = 16
 
     # Parameters that define the solver, files or worker processes: fixed at start-up
     # (ROS read_only); the others may change while the node runs.
@@ -70,6 +79,14 @@ class ServiceSettings:
             value = getattr(self, name)
             if not _positive_finite(value):
                 raise InvalidSettings(f"{name} = {value!r} must be a positive finite number")
+        if self.max_speed > MAX_SPEED:
+            raise InvalidSettings(f"max_speed = {self.max_speed!r} is above {MAX_SPEED:g} m/s, "
+                                  f"beyond any walking gait; 0 < min_speed <= max_speed <= "
+                                  f"{MAX_SPEED:g}")
+        if self.stream_rate_hz > MAX_STREAM_RATE_HZ:
+            raise InvalidSettings(f"stream_rate_hz = {self.stream_rate_hz!r} is above "
+                                  f"{MAX_STREAM_RATE_HZ:g} Hz; 0 < stream_rate_hz <= "
+                                  f"{MAX_STREAM_RATE_HZ:g}")
         rate = self.trajectory_rate_hz
         if not (_positive_finite(rate) and rate <= PERIOD_SAMPLE_RATE_HZ):
             raise InvalidSettings(
@@ -81,10 +98,14 @@ class ServiceSettings:
                 f"min_speed = {self.min_speed} is above max_speed = {self.max_speed}; "
                 "min_speed must not exceed max_speed")
         for name, low in (("knots_ds", 1), ("knots_ss", 1), ("max_iter", 1),
-                          ("solver_workers", 1), ("bag_periods", 1)):
+                          ("solver_workers", 1), ("bag_periods", 1),
+                          ("max_queued_solves", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise InvalidSettings(f"{name} = {value!r} must be an integer >= {low}")
+        if self.bag_periods > MAX_BAG_PERIODS:
+            raise InvalidSettings(f"bag_periods = {self.bag_periods} is above {MAX_BAG_PERIODS}; "
+                                  f"1 <= bag_periods <= {MAX_BAG_PERIODS}")
         if not isinstance(self.stream_on_success, bool):
             raise InvalidSettings(
                 f"stream_on_success = {self.stream_on_success!r} must be true or false")
