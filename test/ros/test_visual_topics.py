@@ -105,7 +105,9 @@ def test_streamed_tf_and_markers(call_get_gait, ros_node):
     # 1 ms) linearly (docs/ROS_CONVENTIONS.md); measured 2 um at 0.4 m/s
     assert np.max(np.abs(ground)) < 1e-5
     stride = marker_stride(200.0)
-    assert len(got["mk"]) == pytest.approx(len(got["od"]) / stride, abs=3)
+    # one markers message per `stride` odometry messages, give or take the subscriptions'
+    # discovery, which does not match all three topics at the same instant
+    assert len(got["mk"]) == pytest.approx(len(got["od"]) / stride, rel=0.1)
     tf_stamps = sorted({stamp(m.transforms[0].header) for m in ours})
     for markers in got["mk"]:
         assert len(markers.markers) == MARKERS_PER_MESSAGE
