@@ -378,6 +378,8 @@ def run_sweep(args: argparse.Namespace) -> int:
           f"{len(outcome.rows)} verified" + "".join(f", {n} {k}" for k, n in sorted(reasons.items()))
           + f"; solved {outcome.solved} this run in {outcome.wall_time_s:.1f} s; wrote {study.out}")
     return EXIT_FAILED if outcome.task_failures else EXIT_OK
+
+
 # --- bipgait walk ------------------------------------------------------------------
 def add_walk_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
@@ -515,6 +517,9 @@ def run_bag(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     print(f"recovered {kept} messages into {out}"
           + (f" (damage: {damage})" if damage else " (the bag was whole)"))
+    return EXIT_OK
+
+
 # --- bipgait urdf ------------------------------------------------------------------
 def add_urdf_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
@@ -586,6 +591,8 @@ def run_animate(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     print(f"wrote {info.path}: {info.n_frames} frames, {info.duration_s:.2f} s in real time")
     return EXIT_OK
+
+
 # --- bipgait simulate --------------------------------------------------------------
 def _floats(count: tuple[int, ...]):
     """argparse type: comma-separated floats, as many as one of ``count``."""
