@@ -68,6 +68,45 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--knots-ss", type=int, default=defaults.knots_ss,
                    help=f"spline knots in single support (default {defaults.knots_ss})")
     p.add_argument("--robot", help="robot file (default: the packaged config/bip.yaml)")
+    add_quality_arguments(p)
+
+
+QUALITY_FLAGS = (
+    # (GaitOptions field, type, help)
+    ("swing_clearance", str, "swing-foot constraint: 'profile' (heel and toe above --clearance-height "
+     "outside the lift-off/touch-down windows) or 'obstacle' (the paper's arc, eq. 35)"),
+    ("clearance_height", float, "m, the swing heel's and toe's clearance ('profile')"),
+    ("clearance_window", float, "share of T_SS at lift-off and at touch-down where the clearance "
+     "ramps from and to 0 ('profile')"),
+    ("contact_backoff", float, "N spared in unilaterality, friction and the normal-force bound, "
+     "so that the 1 kHz check shows no violation (0: none, checked within 2 N)"),
+    ("min_double_support", float, "s, the shortest double support"),
+    ("max_normal_force", float, "bound on the total normal ground force, in weights (0: none)"),
+)
+
+
+def add_quality_arguments(p: argparse.ArgumentParser) -> None:
+    """--formulation and one flag per gait-quality field of GaitOptions (docs/MODEL.md)."""
+    from bipgait_ros.gait.nlp import CLEARANCES, PAPER_FORMULATION, GaitOptions
+
+    defaults = GaitOptions()
+    p.add_argument("--formulation", choices=("quality", "paper"), default="quality",
+                   help="quality (default): the gait-quality constraints below at their defaults; "
+                   "paper: the paper's section 4 (" + ", ".join(f"{k}={v}" for k, v in PAPER_FORMULATION.items())
+                   + "); the flags below override either")
+    for name, kind, text in QUALITY_FLAGS:
+        extra = {"choices": CLEARANCES} if name == "swing_clearance" else {}
+        p.add_argument("--" + name.replace("_", "-"), type=kind, default=None, **extra,
+                       help=f"{text} (default {getattr(defaults, name)}, paper {PAPER_FORMULATION.get(name, '-')})")
+
+
+def gait_options_from(args: argparse.Namespace, **fields):
+    """The GaitOptions the command line names; ValueError says what is out of range."""
+    from bipgait_ros.gait.nlp import PAPER_FORMULATION, GaitOptions
+
+    chosen = dict(PAPER_FORMULATION) if args.formulation == "paper" else {}
+    chosen.update({name: getattr(args, name) for name, _, _ in QUALITY_FLAGS if getattr(args, name) is not None})
+    return GaitOptions(knots_ds=args.knots_ds, knots_ss=args.knots_ss, **chosen, **fields)
 
 
 def add_solve_parser(subparsers) -> argparse.ArgumentParser:
@@ -112,7 +151,6 @@ def run_solve(args: argparse.Namespace) -> int:
     from bipgait_ros.export.files import (SolutionFileError, read_solution, write_gait_json,
                                           write_samples_csv, write_solution)
     from bipgait_ros.export.plots import write_plots
-    from bipgait_ros.gait.nlp import GaitOptions
     from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
     from bipgait_ros.gait.slsqp import SlsqpSolver
     from bipgait_ros.gait.solve import GaitSolver
@@ -137,8 +175,11 @@ def run_solve(args: argparse.Namespace) -> int:
     except (OSError, RobotConfigError) as exc:
         print(f"bipgait solve: cannot load the robot file: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    options = GaitOptions(knots_ds=args.knots_ds, knots_ss=args.knots_ss, max_iter=args.max_iter,
-                          closure=args.closure, force_split=args.force_split)
+    try:
+        options = gait_options_from(args, max_iter=args.max_iter, closure=args.closure,
+                                    force_split=args.force_split)
+    except ValueError as exc:
+        return fail("out_of_range", str(exc))
     warm = None
     if args.warm_start:
         try:
@@ -202,7 +243,6 @@ def run_atlas(args: argparse.Namespace) -> int:
 
     from bipgait_ros.export.plots import write_atlas_plot
     from bipgait_ros.gait.atlas import parse_speeds, sweep
-    from bipgait_ros.gait.nlp import GaitOptions
     from bipgait_ros.gait.solve import GaitSolver
     from bipgait_ros.model.robot import load_robot
     from bipgait_ros.service.settings import packaged_robot_file
@@ -216,7 +256,12 @@ def run_atlas(args: argparse.Namespace) -> int:
         print("bipgait atlas: speeds must be positive", file=sys.stderr)
         return EXIT_USAGE
     robot = load_robot(args.robot or packaged_robot_file())
-    solver = GaitSolver(robot, GaitOptions(knots_ds=args.knots_ds, knots_ss=args.knots_ss))
+    try:
+        options = gait_options_from(args)
+    except ValueError as exc:
+        print(f"bipgait atlas: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    solver = GaitSolver(robot, options)
     atlas = sweep(solver, speeds, args.start_speed, log=lambda m: print(m, file=sys.stderr))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

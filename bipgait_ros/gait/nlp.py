@@ -47,13 +47,40 @@ FAMILIES = (
     "friction",               # eqs. (31)-(32)
     "torque",                 # eq. (30)
     "joint_bounds",           # eqs. (33)-(34)
-    "obstacle",               # eq. (35)
+    "swing_clearance",        # eq. (35)'s arc or the clearance profile (swing heel, toe)
     "foot_ground",            # DS: front toe and rear heel above the ground
     "step_length",            # l_s within bounds (eq. 52 defines it)
     "acceleration_continuity",  # eq. (53), both switches
     "switch_forces",          # leaving/arriving foot force zero at the switches
+    "normal_force",           # peak total normal ground force (GaitOptions.max_normal_force)
 )
 """Constraint families reported by verification; the NLP also has "spline_lifting"."""
+
+BACKED_OFF = ("unilaterality", "friction", "normal_force")
+"""Families the NLP imposes with GaitOptions.contact_backoff to spare (verify.py judges
+them at zero tolerance when the back-off is on)."""
+
+CLEARANCES = ("profile", "obstacle")
+
+PAPER_FORMULATION = dict(swing_clearance="obstacle", contact_backoff=0.0, min_double_support=0.02,
+                         max_normal_force=0.0)
+"""The GaitOptions fields that give back the paper's constraints (section 4): the virtual
+obstacle of eq. (35), no back-off, the former 20 ms floor of T_DS and no force bound."""
+
+
+def clearance_profile(tau, height: float, window: float) -> np.ndarray:
+    """Required height of the swing heel and toe at normalised single-support times tau.
+
+    ``height`` over the whole swing except a lift-off window [0, window] and a touch-down
+    window [1 - window, 1], where it rises from and falls to 0 with a quintic
+    "smootherstep" (zero slope and curvature at both ends of the ramp). Zero curvature
+    at 0 and 1 matters: the impactless switches leave the swing toe and land the swing
+    heel at zero velocity, so their height grows like t^2 and could not follow a ramp
+    with a curvature of its own there.
+    """
+    tau = np.asarray(tau, dtype=float)
+    x = np.clip(np.minimum(tau, 1.0 - tau) / window, 0.0, 1.0)
+    return height * x**3 * (10.0 - 15.0 * x + 6.0 * x**2)
 
 
 @dataclass(frozen=True)
@@ -74,6 +101,36 @@ class GaitOptions:
     max_iter: int = 3000
     min_step_length: float = 0.2
     max_step_length: float = 1.0
+    # Gait quality (docs/MODEL.md, "Gait-quality constraints"); PAPER_FORMULATION gives
+    # back the paper's section 4.
+    swing_clearance: str = "profile"  # or "obstacle": the paper's arc, eq. (35)
+    clearance_height: float = 0.02   # m, heel and toe above the ground ("profile")
+    clearance_window: float = 0.15   # share of T_SS at lift-off and at touch-down ("profile")
+    contact_backoff: float = 5.0     # N spared in unilaterality, friction and normal force
+    min_double_support: float = 0.1  # s, lower bound of T_DS
+    max_normal_force: float = 2.0    # peak total normal ground force / weight; 0: no bound
+
+    def __post_init__(self):
+        if self.swing_clearance not in CLEARANCES:
+            raise ValueError(f"swing_clearance must be one of {CLEARANCES}, got {self.swing_clearance!r}")
+        checks = (("clearance_height", self.clearance_height, 0.0, 0.2, "m"),
+                  ("clearance_window", self.clearance_window, 0.0, 0.5, "share of T_SS"),
+                  ("contact_backoff", self.contact_backoff, 0.0, 100.0, "N"),
+                  ("min_double_support", self.min_double_support, 0.01, 0.8, "s"),
+                  ("max_normal_force", self.max_normal_force, 0.0, 10.0, "times the weight, 0 for no bound"))
+        for name, value, lo, hi, unit in checks:
+            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and lo <= value <= hi):
+                raise ValueError(f"{name} = {value!r} is out of range: it must lie in [{lo}, {hi}] ({unit})")
+        if self.swing_clearance == "profile" and self.clearance_window == 0.0:
+            raise ValueError("clearance_window must be > 0: the swing toe leaves and the heel lands on the ground")
+        if 0.0 < self.max_normal_force <= 1.0:
+            raise ValueError(f"max_normal_force = {self.max_normal_force} cannot be met: walking needs a peak "
+                             "normal force above the weight (> 1), or 0 for no bound")
+
+    @classmethod
+    def paper(cls, **overrides) -> "GaitOptions":
+        """The paper's formulation (PAPER_FORMULATION), with other fields as given."""
+        return cls(**{**PAPER_FORMULATION, **overrides})
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -199,7 +256,7 @@ class GaitNLP:
             tau, gauss, weights = self._instants(spline.n_knots, checks)
             basis = np.vstack([spline.local_basis(tau, d) for d in (0, 1, 2)])  # (3N, n+2)
             n_c = spline.n_params * dim
-            self.lifted[phase] = dict(control=slice(offset, offset + n_c), dim=dim, n=len(tau),
+            self.lifted[phase] = dict(control=slice(offset, offset + n_c), dim=dim, n=len(tau), tau=tau,
                                       gauss=gauss, weights=weights, basis=basis,
                                       control_map=spline.control_map())
             offset += n_c
@@ -244,8 +301,9 @@ class GaitNLP:
 
         y = (q, dq/dtau, d2q/dtau2) of the splined coordinates. Besides POINT_OUTPUTS the
         rows hold the cost density T (u^T W u (+ the closure penalty, eq. 17)), whose
-        Gauss sum is the phase's criterion (eq. 59), and in single support the swing
-        heel's and toe's heights above the virtual obstacle (eq. 35).
+        Gauss sum is the phase's criterion (eq. 59), and, with the paper's
+        ``swing_clearance="obstacle"``, the swing heel's and toe's heights above the
+        virtual obstacle (eq. 35) in single support.
         """
         r, o = self.robot, self.options
         f = getattr(self.phases, phase)
@@ -259,7 +317,7 @@ class GaitNLP:
         if phase == "double_support" and o.closure == "penalty":
             integrand += o.closure_weight * ca.sumsqr(self.closure_residual(out["feet"], l_s))
         out["cost"] = duration * integrand
-        if phase == "single_support":
+        if phase == "single_support" and o.swing_clearance == "obstacle":
             feet, l_f = out["feet"], r.foot_geometry.sole_length
             # swing heel A9 (lands at the end), swing toe B9 (leaves at the start)
             out["obstacle"] = ca.vertcat(*[feet[y_row] - obstacle_height(feet[x_row], l_s, l_f, r.obstacle_height)
@@ -323,11 +381,27 @@ class GaitNLP:
         """The full unknown z from the core unknowns w (spline values at the instants)."""
         return np.array(self.lift_function(np.asarray(w, dtype=float).ravel(), speed)).ravel()
 
+    def swing_clearance(self, ss: dict, tau):
+        """Margins, m, of the swing heel (row 0) and toe (row 1) above the height they must
+        keep, from single-support outputs ``ss`` at normalised times ``tau``: the virtual
+        obstacle (eq. 35) or the clearance profile (``clearance_profile``)."""
+        o = self.options
+        if o.swing_clearance == "obstacle":
+            return ss["obstacle"] * OBSTACLE_SCALE
+        required = clearance_profile(tau, o.clearance_height, o.clearance_window)
+        return ss["feet"][[5, 7], :] - np.vstack([required, required])  # A9, B9 heights
+
+    def normal_force(self, phase: dict):
+        """Total normal ground force of a phase's outputs, per instant, N."""
+        forces = phase["forces"]
+        return forces[1, :] + forces[3, :] + forces[5, :] + forces[7, :]
+
     def _add_path_constraints(self, g, ds, ss):
-        r = self.robot
+        r, o = self.robot, self.options
         lim = r.limits
         f = r.friction
         weight = r.weight
+        spare = o.contact_backoff / weight  # back-off of the force constraints, in weights
         u_max = np.array(lim.torque)[:, None]
         joint_lo, joint_hi = (np.array(b)[:, None] for b in lim.joint_bounds)
         inf = np.inf
@@ -345,8 +419,8 @@ class GaitNLP:
         forces = ds["forces"] / weight
         front, rear = forces[0:2, 1:], forces[6:8, :-1]
         for fx, fy in ((front[0, :], front[1, :]), (rear[0, :], rear[1, :])):
-            g.add("unilaterality", fy, 0.0, inf)
-            g.add("friction", ca.vertcat(f * fy - fx, f * fy + fx), 0.0, inf)
+            g.add("unilaterality", fy, spare, inf)
+            g.add("friction", ca.vertcat(f * fy - fx, f * fy + fx), spare, inf)
         feet = ds["feet"]
         g.add("foot_ground", feet[3, :-1], 0.0, inf)  # front toe B6 (flat at T_DS)
         g.add("foot_ground", feet[5, 1:], 0.0, inf)   # rear heel A9 (flat at 0)
@@ -355,11 +429,15 @@ class GaitNLP:
         # stance forces vanish (MODEL.md), so eq. (28) is imposed inside the phase.
         forces = ss["forces"] / weight
         tangential, heel, toe = forces[0, :], forces[1, :], forces[3, :]
-        g.add("unilaterality", ca.vertcat(heel[1:-1], toe[1:-1]), 0.0, inf)
+        g.add("unilaterality", ca.vertcat(heel[1:-1], toe[1:-1]), spare, inf)
         normal = heel + toe
-        g.add("friction", ca.vertcat(f * normal - tangential, f * normal + tangential), 0.0, inf)
-        margin = ss["obstacle"]
-        g.add("obstacle", ca.horzcat(margin[0, :-1], margin[1, 1:]), 0.0, inf)
+        g.add("friction", ca.vertcat(f * normal - tangential, f * normal + tangential), spare, inf)
+        # the swing toe leaves the ground at the start, the heel lands at the end
+        margin = self.swing_clearance(ss, self.lifted["single_support"]["tau"]) / OBSTACLE_SCALE
+        g.add("swing_clearance", ca.horzcat(margin[0, :-1], margin[1, 1:]), 0.0, inf)
+        if o.max_normal_force > 0.0:
+            for phase in (ds, ss):
+                g.add("normal_force", self.normal_force(phase) / weight, -inf, o.max_normal_force - spare)
 
     def _add_dense_joint_bounds(self, g, phase: str, c):
         """Joint bounds (eq. 34) of the splined legs on a dense grid, linear in C.
@@ -408,7 +486,7 @@ class GaitNLP:
         half_pi = np.pi / 2
         lo = np.full(self.n_z, -np.inf)
         hi = np.full(self.n_z, np.inf)
-        lo[0], hi[0] = 0.02, 0.8     # T_DS, s
+        lo[0], hi[0] = o.min_double_support, 0.8  # T_DS, s
         lo[1], hi[1] = 0.1, 3.0      # T_SS, s
         # x_B: postures in a broad anthropomorphic box, rates bounded
         xb_lo = [half_pi - 0.6, -half_pi - 1.0, -half_pi - 1.6, 0.0,

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bipgait_ros.gait.cycle import DOUBLE_SUPPORT, SINGLE_SUPPORT, GaitCycle
-from bipgait_ros.gait.nlp import OBSTACLE_SCALE, GaitNLP
+from bipgait_ros.gait.nlp import BACKED_OFF, GaitNLP
 from bipgait_ros.gait.solve import GaitSolution
 from bipgait_ros.gait.splines import gauss_legendre_points
 from bipgait_ros.gait.transitions import SWAP
@@ -26,7 +26,8 @@ TOLERANCES = {
     "friction": (2.0, "N"),
     "torque": (0.5, "N m"),
     "joint_bounds": (2e-3, "rad"),
-    "obstacle": (5e-4, "m"),
+    "swing_clearance": (5e-4, "m"),
+    "normal_force": (2.0, "N"),
     "foot_ground": (5e-4, "m"),
     "step_length": (1e-6, "m"),
     "closure_drift": (1e-7, "m"),
@@ -36,6 +37,8 @@ TOLERANCES = {
     "force_jump": (2.0, "N, N m"),
     "quadrature": (1e-3, "relative change of J on doubling the Gauss points"),
 }
+
+BACKED_OFF_TOLERANCE = (0.0, "N (zero: the NLP imposes these with GaitOptions.contact_backoff to spare)")
 
 PENALTY_CLOSURE_TOLERANCE = (1e-3, "m (the penalty of eqs. 17-18 cannot close the loop exactly)")
 
@@ -90,7 +93,7 @@ def sample_and_verify(nlp: GaitNLP, solution: GaitSolution, rate_hz: float = 100
     cols = {k: np.concatenate([ds[k], ss[k]], axis=1).T for k in ("q", "dq", "ddq", "u", "forces", "joints", "feet")}
     phase = np.where(in_ds, DOUBLE_SUPPORT, SINGLE_SUPPORT)
 
-    violations = _path_violations(nlp, ds, ss, l_s)
+    violations = _path_violations(nlp, ds, ss, l_s, t[in_ds] / t_ds, (t[~in_ds] - t_ds) / t_ss)
     violations["step_length"] = max(nlp.options.min_step_length - l_s, l_s - nlp.options.max_step_length, 0.0)
     violations.update(_switch_jumps(nlp, p_ds, p_ss, t_ds, t_ss, l_s))
     j, j_ds, j_ss = (float(v) for v in nlp.criteria(solution.z, speed))
@@ -99,9 +102,12 @@ def sample_and_verify(nlp: GaitNLP, solution: GaitSolution, rate_hz: float = 100
     tolerances = dict(TOLERANCES)
     if nlp.options.closure == "penalty":
         tolerances["closure_drift"] = PENALTY_CLOSURE_TOLERANCE
+    if nlp.options.contact_backoff > 0.0:
+        tolerances.update(dict.fromkeys(BACKED_OFF, BACKED_OFF_TOLERANCE))
     failures = [f"{k}: {v:.3g} > {tolerances[k][0]:.3g} {tolerances[k][1]}"
                 for k, v in violations.items() if v > tolerances[k][0]]
-    fractions = {k: v / tolerances[k][0] for k, v in violations.items()}
+    # a family judged at zero tolerance counts as a whole tolerance once violated at all
+    fractions = {k: v / tolerances[k][0] if tolerances[k][0] > 0 else float(v > 0) for k, v in violations.items()}
     worst = max(fractions, key=fractions.get)
     verification = Verification(violations, passed=not failures, failures=failures,
                                 worst_fraction=float(fractions[worst]), worst_family=worst)
@@ -142,24 +148,37 @@ def _excess(values, lo=-np.inf, hi=np.inf) -> float:
     return float(max(np.max(lo_arr - values), np.max(values - hi_arr), 0.0))
 
 
-def _path_violations(nlp: GaitNLP, ds: dict, ss: dict, l_s: float) -> dict:
+def _path_violations(nlp: GaitNLP, ds: dict, ss: dict, l_s: float, tau_ds, tau_ss) -> dict:
+    """Worst violation per path-constraint family on the samples (phases' normalised times
+    tau_ds, tau_ss). As in the NLP, a contact point's unilaterality and friction are not
+    judged at the switch where its force vanishes by an equality (the arriving front heel
+    at the start of DS, the leaving rear toe at its end, the stance toe at the start of SS
+    and the stance heel at its end): there the force is zero to the solver's tolerance,
+    of either sign, and the switch checks (force_jump) judge it."""
     r = nlp.robot
     lim = r.limits
     f = r.friction
     u_max = np.array(lim.torque)[:, None]
     joint_lo, joint_hi = (np.array(b)[:, None] for b in lim.joint_bounds)
-    out = {k: 0.0 for k in ("unilaterality", "friction", "torque", "joint_bounds", "obstacle", "foot_ground")}
+    out = {k: 0.0 for k in ("unilaterality", "friction", "torque", "joint_bounds", "swing_clearance",
+                            "foot_ground", "normal_force")}
     for phase in (ds, ss):
         out["torque"] = max(out["torque"], _excess(phase["u"], -u_max, u_max))
         out["joint_bounds"] = max(out["joint_bounds"], _excess(phase["joints"], joint_lo, joint_hi))
-    fx, fy = ds["forces"][[0, 6]], ds["forces"][[1, 7]]
-    out["unilaterality"] = _excess(fy, 0.0)
-    out["friction"] = _excess(f * fy - np.abs(fx), 0.0)
+    forces = ds["forces"]
+    for fx, fy in ((forces[0][tau_ds > 0.0], forces[1][tau_ds > 0.0]),   # front heel
+                   (forces[6][tau_ds < 1.0], forces[7][tau_ds < 1.0])):  # rear toe
+        out["unilaterality"] = max(out["unilaterality"], _excess(fy, 0.0))
+        out["friction"] = max(out["friction"], _excess(f * fy - np.abs(fx), 0.0))
     out["foot_ground"] = _excess(ds["feet"][[3, 5]], 0.0)
     tangential, normal = ss["forces"][0], ss["forces"][1] + ss["forces"][3]
-    out["unilaterality"] = max(out["unilaterality"], _excess(ss["forces"][[1, 3]], 0.0))
+    out["unilaterality"] = max(out["unilaterality"], _excess(ss["forces"][1][tau_ss < 1.0], 0.0),
+                               _excess(ss["forces"][3][tau_ss > 0.0], 0.0))
     out["friction"] = max(out["friction"], _excess(f * normal - np.abs(tangential), 0.0))
-    out["obstacle"] = _excess(ss["obstacle"] * OBSTACLE_SCALE, 0.0)  # swing heel and toe, m
+    out["swing_clearance"] = _excess(nlp.swing_clearance(ss, tau_ss), 0.0)  # swing heel and toe, m
+    if nlp.options.max_normal_force > 0.0:
+        bound = nlp.options.max_normal_force * r.weight
+        out["normal_force"] = max(_excess(nlp.normal_force(phase), hi=bound) for phase in (ds, ss))
     l_f = r.foot_geometry.sole_length
     # Closure (eq. 10) and the stance foot: contact points stay on their ground points.
     rear_toe = np.array([l_f - l_s, 0.0])[:, None]
