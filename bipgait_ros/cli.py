@@ -78,6 +78,8 @@ QUALITY_FLAGS = (
     ("clearance_height", float, "m, the swing heel's and toe's clearance ('profile')"),
     ("clearance_window", float, "share of T_SS at lift-off and at touch-down where the clearance "
      "ramps from and to 0 ('profile')"),
+    ("clearance_backoff", float, "m the NLP adds to the clearance so that the 1 kHz check shows "
+     "none below it ('profile'; 0: none, checked within 0.5 mm)"),
     ("contact_backoff", float, "N spared in unilaterality, friction and the normal-force bound, "
      "so that the 1 kHz check shows no violation (0: none, checked within 2 N)"),
     ("min_double_support", float, "s, the shortest double support"),

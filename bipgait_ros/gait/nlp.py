@@ -58,12 +58,13 @@ FAMILIES = (
 
 BACKED_OFF = ("unilaterality", "friction", "normal_force")
 """Families the NLP imposes with GaitOptions.contact_backoff to spare (verify.py judges
-them at zero tolerance when the back-off is on)."""
+them at zero tolerance when the back-off is on; "swing_clearance" likewise with
+clearance_backoff and the clearance profile)."""
 
 CLEARANCES = ("profile", "obstacle")
 
-PAPER_FORMULATION = dict(swing_clearance="obstacle", contact_backoff=0.0, min_double_support=0.02,
-                         max_normal_force=0.0)
+PAPER_FORMULATION = dict(swing_clearance="obstacle", clearance_backoff=0.0, contact_backoff=0.0,
+                         min_double_support=0.02, max_normal_force=0.0)
 """The GaitOptions fields that give back the paper's constraints (section 4): the virtual
 obstacle of eq. (35), no back-off, the former 20 ms floor of T_DS and no force bound."""
 
@@ -106,6 +107,7 @@ class GaitOptions:
     swing_clearance: str = "profile"  # or "obstacle": the paper's arc, eq. (35)
     clearance_height: float = 0.02   # m, heel and toe above the ground ("profile")
     clearance_window: float = 0.15   # share of T_SS at lift-off and at touch-down ("profile")
+    clearance_backoff: float = 0.003  # m the NLP adds to clearance_height ("profile")
     contact_backoff: float = 5.0     # N spared in unilaterality, friction and normal force
     min_double_support: float = 0.1  # s, lower bound of T_DS
     max_normal_force: float = 2.0    # peak total normal ground force / weight; 0: no bound
@@ -115,6 +117,7 @@ class GaitOptions:
             raise ValueError(f"swing_clearance must be one of {CLEARANCES}, got {self.swing_clearance!r}")
         checks = (("clearance_height", self.clearance_height, 0.0, 0.2, "m"),
                   ("clearance_window", self.clearance_window, 0.0, 0.5, "share of T_SS"),
+                  ("clearance_backoff", self.clearance_backoff, 0.0, 0.05, "m"),
                   ("contact_backoff", self.contact_backoff, 0.0, 100.0, "N"),
                   ("min_double_support", self.min_double_support, 0.01, 0.8, "s"),
                   ("max_normal_force", self.max_normal_force, 0.0, 10.0, "times the weight, 0 for no bound"))
@@ -381,14 +384,16 @@ class GaitNLP:
         """The full unknown z from the core unknowns w (spline values at the instants)."""
         return np.array(self.lift_function(np.asarray(w, dtype=float).ravel(), speed)).ravel()
 
-    def swing_clearance(self, ss: dict, tau):
+    def swing_clearance(self, ss: dict, tau, spare: float = 0.0):
         """Margins, m, of the swing heel (row 0) and toe (row 1) above the height they must
         keep, from single-support outputs ``ss`` at normalised times ``tau``: the virtual
-        obstacle (eq. 35) or the clearance profile (``clearance_profile``)."""
+        obstacle (eq. 35) or the clearance profile (``clearance_profile``) raised by
+        ``spare`` (the NLP's clearance_backoff, so that the heights between its check
+        instants keep the profile)."""
         o = self.options
         if o.swing_clearance == "obstacle":
             return ss["obstacle"] * OBSTACLE_SCALE
-        required = clearance_profile(tau, o.clearance_height, o.clearance_window)
+        required = clearance_profile(tau, o.clearance_height + spare, o.clearance_window)
         return ss["feet"][[5, 7], :] - np.vstack([required, required])  # A9, B9 heights
 
     def normal_force(self, phase: dict):
@@ -433,7 +438,7 @@ class GaitNLP:
         normal = heel + toe
         g.add("friction", ca.vertcat(f * normal - tangential, f * normal + tangential), spare, inf)
         # the swing toe leaves the ground at the start, the heel lands at the end
-        margin = self.swing_clearance(ss, self.lifted["single_support"]["tau"]) / OBSTACLE_SCALE
+        margin = self.swing_clearance(ss, self.lifted["single_support"]["tau"], o.clearance_backoff) / OBSTACLE_SCALE
         g.add("swing_clearance", ca.horzcat(margin[0, :-1], margin[1, 1:]), 0.0, inf)
         if o.max_normal_force > 0.0:
             for phase in (ds, ss):

@@ -39,6 +39,7 @@ TOLERANCES = {
 }
 
 BACKED_OFF_TOLERANCE = (0.0, "N (zero: the NLP imposes these with GaitOptions.contact_backoff to spare)")
+BACKED_OFF_CLEARANCE_TOLERANCE = (0.0, "m (zero: the NLP imposes the profile with GaitOptions.clearance_backoff to spare)")
 
 PENALTY_CLOSURE_TOLERANCE = (1e-3, "m (the penalty of eqs. 17-18 cannot close the loop exactly)")
 
@@ -104,6 +105,8 @@ def sample_and_verify(nlp: GaitNLP, solution: GaitSolution, rate_hz: float = 100
         tolerances["closure_drift"] = PENALTY_CLOSURE_TOLERANCE
     if nlp.options.contact_backoff > 0.0:
         tolerances.update(dict.fromkeys(BACKED_OFF, BACKED_OFF_TOLERANCE))
+    if nlp.options.swing_clearance == "profile" and nlp.options.clearance_backoff > 0.0:
+        tolerances["swing_clearance"] = BACKED_OFF_CLEARANCE_TOLERANCE
     failures = [f"{k}: {v:.3g} > {tolerances[k][0]:.3g} {tolerances[k][1]}"
                 for k, v in violations.items() if v > tolerances[k][0]]
     # a family judged at zero tolerance counts as a whole tolerance once violated at all
@@ -175,7 +178,10 @@ def _path_violations(nlp: GaitNLP, ds: dict, ss: dict, l_s: float, tau_ds, tau_s
     out["unilaterality"] = max(out["unilaterality"], _excess(ss["forces"][1][tau_ss < 1.0], 0.0),
                                _excess(ss["forces"][3][tau_ss > 0.0], 0.0))
     out["friction"] = max(out["friction"], _excess(f * normal - np.abs(tangential), 0.0))
-    out["swing_clearance"] = _excess(nlp.swing_clearance(ss, tau_ss), 0.0)  # swing heel and toe, m
+    # swing heel and toe, m; as in the NLP not where they touch the ground by the
+    # transitions (the toe leaves at the start, the heel lands at the end)
+    margins = nlp.swing_clearance(ss, tau_ss)
+    out["swing_clearance"] = max(_excess(margins[0][tau_ss < 1.0], 0.0), _excess(margins[1][tau_ss > 0.0], 0.0))
     if nlp.options.max_normal_force > 0.0:
         bound = nlp.options.max_normal_force * r.weight
         out["normal_force"] = max(_excess(nlp.normal_force(phase), hi=bound) for phase in (ds, ss))

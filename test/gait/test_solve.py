@@ -14,14 +14,20 @@ import pytest
 import yaml
 
 from bipgait_ros.export.files import SAMPLE_COLUMNS
+from bipgait_ros.gait.nlp import GaitOptions
 from bipgait_ros.gait.verify import TOLERANCES
 from bipgait_ros.model.dynamics import BipedDynamics
 from bipgait_ros.model.robot import load_robot
 from bipgait_ros.service.settings import packaged_robot_file
 
 SPEEDS = (0.4, 1.3)
-FAMILIES = ("unilaterality", "friction", "torque", "joint_bounds", "obstacle", "foot_ground",
-            "closure_drift", "state_jump", "acceleration_jump", "torque_jump", "force_jump", "quadrature")
+FAMILIES = ("unilaterality", "friction", "torque", "joint_bounds", "swing_clearance", "foot_ground",
+            "normal_force", "closure_drift", "state_jump", "acceleration_jump", "torque_jump", "force_jump",
+            "quadrature")
+PAPER = "paper"
+"""The third run of the session: 0.4 m/s with --formulation paper."""
+PAPER_J_04 = 1050.9425891556796
+"""J at 0.4 m/s with the default knots before the gait-quality options (main at c433f25)."""
 
 
 def bipgait(*args):
@@ -31,9 +37,10 @@ def bipgait(*args):
 @pytest.fixture(scope="session")
 def solved(tmp_path_factory):
     root = tmp_path_factory.mktemp("solve")
-    procs = {v: subprocess.Popen(bipgait("solve", "--speed", str(v), "--out", str(root / f"v{v}")),
+    runs = {**{v: ("--speed", str(v)) for v in SPEEDS}, PAPER: ("--speed", "0.4", "--formulation", "paper")}
+    procs = {v: subprocess.Popen(bipgait("solve", *args, "--out", str(root / f"v{v}")),
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for v in SPEEDS}
+             for v, args in runs.items()}
     out = {}
     for v, proc in procs.items():
         stdout, stderr = proc.communicate(timeout=1500)
@@ -76,6 +83,53 @@ def test_cold_solve_is_a_verified_optimum(solved, speed):
     assert gait["model_sha256"] == load_robot(packaged_robot_file()).source_sha256
     assert set(gait["peak_torque"]) == {"u4", "u5", "u6", "u7", "u8", "u9"}
     assert 0.2 <= gait["step_length"] <= 1.0 and 0.0 < gait["ds_share"] < 1.0
+
+
+def swing_heights(rows):
+    """Swing heel and toe heights (A9, B9) and tau on the single-support samples."""
+    import casadi as ca
+
+    kin = BipedDynamics(load_robot()).kin
+    q = ca.SX.sym("q", 9)
+    feet = ca.Function("swing", [q], [ca.vertcat(kin.heel(q, 2)[1], kin.toe(q, 2)[1])])
+    ss = rows[:, 1] == 1
+    return np.array(feet.map(int(ss.sum()))(rows[ss, 2:11].T)), rows[ss, 0]
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_defaults_meet_the_gait_quality_constraints(solved, speed):
+    """Clearance outside the windows, no friction/unilaterality violation at all, the DS
+    floor and the force bound, on the 1 kHz samples written by `bipgait solve`."""
+    code, _, stderr, out = solved[speed]
+    assert code == 0, stderr
+    o = GaitOptions()
+    gait = json.loads((out / "gait.json").read_text())
+    header, rows = read_samples(out / "samples.csv")
+    heights, t = swing_heights(rows)
+    tau = (t - gait["t_ds"]) / gait["t_ss"]
+    inside = (tau >= o.clearance_window) & (tau <= 1.0 - o.clearance_window)
+    assert heights[:, inside].min() >= o.clearance_height
+    for family in ("friction", "unilaterality", "normal_force", "swing_clearance"):
+        assert gait["max_violation"][family] == 0.0, family
+    assert gait["t_ds"] >= o.min_double_support * (1 - 1e-8)  # IPOPT's bound relaxation
+    normal = rows[:, [k for k, c in enumerate(header) if c.startswith("f") and c.endswith("_y")]].sum(axis=1)
+    assert normal.max() <= o.max_normal_force * load_robot().weight
+    assert gait["options"] == o.as_dict()
+
+
+def test_paper_formulation_reproduces_the_former_optimum(solved):
+    """--formulation paper gives back the optimum of the paper's constraints, and it breaks
+    what the defaults impose (why they exist)."""
+    code, stdout, stderr, out = solved[PAPER]
+    assert code == 0, stderr
+    gait = json.loads((out / "gait.json").read_text())
+    assert gait["verified"] and gait["J"] == pytest.approx(PAPER_J_04, rel=1e-6)
+    o = GaitOptions()
+    assert gait["t_ds"] < o.min_double_support and gait["peak_normal_force_ratio"] > o.max_normal_force
+    assert gait["max_violation"]["friction"] > 0.0  # between the NLP's check points, within 2 N
+    header, rows = read_samples(out / "samples.csv")
+    heights, _ = swing_heights(rows)
+    assert heights.min() < 1e-3  # the toe grazes the ground past the obstacle
 
 
 @pytest.mark.parametrize("speed", SPEEDS)
