@@ -35,7 +35,7 @@ VARIANTS = {
     # at its default value, then all of them (the defaults)
     "paper+clearance": [*PAPER_FLAGS, "--swing-clearance", "profile", "--clearance-backoff", "0.003"],
     "paper+backoff": [*PAPER_FLAGS, "--contact-backoff", "5"],
-    "paper+min_double_support": [*PAPER_FLAGS, "--min-double-support", "0.1"],
+    "paper+min_double_support": [*PAPER_FLAGS, "--min-double-support", "0.05"],
     "paper+max_normal_force": [*PAPER_FLAGS, "--max-normal-force", "2.0", "--contact-backoff", "5"],
     "defaults": [],
 }

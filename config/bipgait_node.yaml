@@ -26,10 +26,10 @@ bipgait:
     formulation: "quality"  # "quality" or "paper"
     swing_clearance: "profile"  # "profile": heel and toe above clearance_height; "obstacle": eq. (35)
     clearance_height: 0.02  # m, swing heel and toe above the ground outside the windows
-    clearance_window: 0.15  # share of single support at lift-off and touch-down (ramps)
+    clearance_window: 0.25  # share of single support at lift-off and touch-down (ramps)
     clearance_backoff: 0.003  # m added to the clearance in the NLP (1 kHz check at zero tolerance)
     contact_backoff: 5.0    # N spared in unilaterality, friction, normal-force bound (0.0: none)
-    min_double_support: 0.1 # s, shortest double support
+    min_double_support: 0.05 # s, shortest double support
     max_normal_force: 2.0   # peak total normal ground force, in weights (0.0: no bound)
     solver_workers: 1       # solver processes; each builds its solver once (3-4 s) and keeps it
     # prewarm_speeds: [0.4, 0.8]   # m/s solved in the background at start-up (omit for none)

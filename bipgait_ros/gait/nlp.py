@@ -106,10 +106,10 @@ class GaitOptions:
     # back the paper's section 4.
     swing_clearance: str = "profile"  # or "obstacle": the paper's arc, eq. (35)
     clearance_height: float = 0.02   # m, heel and toe above the ground ("profile")
-    clearance_window: float = 0.15   # share of T_SS at lift-off and at touch-down ("profile")
+    clearance_window: float = 0.25   # share of T_SS at lift-off and at touch-down ("profile")
     clearance_backoff: float = 0.003  # m the NLP adds to clearance_height ("profile")
     contact_backoff: float = 5.0     # N spared in unilaterality, friction and normal force
-    min_double_support: float = 0.1  # s, lower bound of T_DS
+    min_double_support: float = 0.05  # s, lower bound of T_DS
     max_normal_force: float = 2.0    # peak total normal ground force / weight; 0: no bound
 
     def __post_init__(self):

@@ -61,10 +61,10 @@ class ServiceSettings:
     formulation: str = "quality"
     swing_clearance: str = "profile"
     clearance_height: float = 0.02
-    clearance_window: float = 0.15
+    clearance_window: float = 0.25
     clearance_backoff: float = 0.003
     contact_backoff: float = 5.0
-    min_double_support: float = 0.1
+    min_double_support: float = 0.05
     max_normal_force: float = 2.0
     solver_workers: int = 1
     prewarm_speeds: tuple = ()

@@ -57,9 +57,10 @@ def test_paper_preset_reproduces_the_former_optimum(paper):
 
 
 def test_clearance_profile_keeps_heel_and_toe_above_the_margin(robot, paper):
-    margin, window = 0.02, 0.15
+    o = GaitOptions()
+    margin, window = o.clearance_height, o.clearance_window
     cycle = solve(robot, swing_clearance="profile", clearance_height=margin, clearance_window=window,
-                  clearance_backoff=0.003)
+                  clearance_backoff=o.clearance_backoff)
     heights, tau = swing_heights(robot, cycle)
     inside = (tau >= window) & (tau <= 1.0 - window)
     assert heights[:, inside].min() >= margin
