@@ -5,7 +5,10 @@ every constraint is re-evaluated on a uniform grid of at least 1 kHz, together w
 closure drift (eq. 10), the jumps of state, torques and contact wrenches across both
 phase switches ((m), and (f) -> (i) with the legs swapped, which is also the period's
 end), and the accuracy of the criterion's quadrature. A solution whose worst violation
-of any family exceeds its tolerance is reported as failed, never as optimal.
+of any family exceeds its tolerance is reported as failed, never as optimal. Families
+the NLP imposes with a back-off (GaitOptions.contact_backoff: unilaterality, friction,
+normal force; clearance_backoff: the swing clearance profile) are judged at zero
+tolerance: any violation at all on the grid fails the solution.
 """
 from __future__ import annotations
 

@@ -27,15 +27,26 @@ PAPER_COARSE_J = 6547.105266863882
 c433f25, the same COARSE options): the paper preset must give it back."""
 
 
-def solve(robot, **fields):
-    result = solve_and_verify(GaitSolver(robot, GaitOptions.paper(**COARSE, **fields)), SPEED)
+def solve_full(robot, **fields):
+    """(cycle, solution, nlp) of the paper's formulation with ``fields`` changed."""
+    solver = GaitSolver(robot, GaitOptions.paper(**COARSE, **fields))
+    result = solve_and_verify(solver, SPEED)
     assert result.cycle.verification["passed"], result.cycle.verification["failures"]
-    return result.cycle
+    return result.cycle, result.solution, solver.nlp
+
+
+def solve(robot, **fields):
+    return solve_full(robot, **fields)[0]
 
 
 @pytest.fixture(scope="module")
-def paper(robot):
-    return solve(robot)
+def paper_full(robot):
+    return solve_full(robot)
+
+
+@pytest.fixture(scope="module")
+def paper(paper_full):
+    return paper_full[0]
 
 
 def swing_heights(robot, cycle):
@@ -73,12 +84,20 @@ def test_clearance_profile_keeps_heel_and_toe_above_the_margin(robot, paper):
     assert old[:, (old_tau >= window) & (old_tau <= 1.0 - window)].min() < margin  # what changed
 
 
-def test_contact_backoff_leaves_no_violation_on_the_fine_grid(robot, paper):
-    cycle = solve(robot, contact_backoff=5.0)
+def contact_margins(robot, solution, nlp) -> float:
+    """The smallest friction/unilaterality margin at the NLP's own instants, N."""
+    g = np.array(nlp.constraints(solution.z, SPEED)).ravel()
+    rows = np.isin(nlp.g_family, ["friction", "unilaterality"])
+    return float(g[rows].min() * robot.weight)
+
+
+def test_contact_backoff_leaves_no_violation_on_the_fine_grid(robot, paper_full):
+    cycle, solution, nlp = solve_full(robot, contact_backoff=5.0)
     violations = cycle.verification["max_violation"]
     assert violations["friction"] == 0.0 and violations["unilaterality"] == 0.0
-    # the paper's optimum meets unilaterality only within the solver's tolerance
-    assert paper.verification["max_violation"]["unilaterality"] > 0.0
+    # what changed: the NLP keeps 5 N to spare at its instants, the paper's optimum none
+    assert contact_margins(robot, solution, nlp) >= 5.0 - 1e-5
+    assert contact_margins(robot, *paper_full[1:]) < 1e-3
 
 
 def test_minimum_double_support(robot, paper):
