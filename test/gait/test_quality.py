@@ -103,8 +103,8 @@ def test_contact_backoff_leaves_no_violation_on_the_fine_grid(robot, paper_full)
 def test_minimum_double_support(robot, paper):
     bound = 0.08
     cycle = solve(robot, min_double_support=bound)
-    # IPOPT may end within its bound relaxation (1e-8 relative) of a variable's bound
-    assert cycle.t_ds >= bound * (1 - 1e-8)
+    # IPOPT relaxes variable bounds by bound_relax_factor max(1, |bound|) = 1e-8 (s here)
+    assert cycle.t_ds >= bound - 1e-8
     assert paper.t_ds < bound
 
 

@@ -111,7 +111,8 @@ def test_defaults_meet_the_gait_quality_constraints(solved, speed):
     assert heights[:, inside].min() >= o.clearance_height
     for family in ("friction", "unilaterality", "normal_force", "swing_clearance"):
         assert gait["max_violation"][family] == 0.0, family
-    assert gait["t_ds"] >= o.min_double_support * (1 - 1e-8)  # IPOPT's bound relaxation
+    # IPOPT relaxes variable bounds by bound_relax_factor max(1, |bound|) = 1e-8 (s here)
+    assert gait["t_ds"] >= o.min_double_support - 1e-8
     normal = rows[:, [k for k, c in enumerate(header) if c.startswith("f") and c.endswith("_y")]].sum(axis=1)
     assert normal.max() <= o.max_normal_force * load_robot().weight
     assert gait["options"] == o.as_dict()
@@ -161,15 +162,20 @@ def test_samples_satisfy_the_equations_of_motion(solved, speed):
             assert np.all(f[4:8] == 0.0)  # the swing foot is in the air
             assert f[2] == 0.0
     assert worst < 1e-5
-    # the velocities and accelerations are the time derivatives of the samples: central
-    # differences inside single support (error O(dt^2) times the third derivative, which
-    # is large in a short double support), judged on each signal's own scale
-    dt = np.diff(t).mean()
-    inner = np.flatnonzero(rows[:, 1] == 1)[5:-5]
+    # the velocities and accelerations are the time derivatives of the samples: inside
+    # single support, each sample-to-sample change is the trapezoidal integral of the
+    # written derivative, judged on each signal's own scale. (Central differences of the
+    # derivative were used until issue 11; their error, dt times the jump of the third
+    # derivative at a spline knot, exceeded 1 % with the clearance profile's 1.3 m/s
+    # optimum, whose swing foot angle reaches 980 rad/s^2. The trapezoid is exact for
+    # the splined coordinates' piecewise-linear accelerations; the hip's follow from
+    # kinematics and are smooth.)
+    ss = np.flatnonzero(rows[:, 1] == 1)[1:]
     for pos, vel in ((slice(2, 11), slice(11, 20)), (slice(11, 20), slice(20, 29))):
-        numeric = np.gradient(rows[:, pos], dt, axis=0)[inner]
-        written = rows[inner, vel]
-        assert np.allclose(numeric, written, atol=0.01 * np.abs(written).max())
+        change = rows[ss[1:], pos] - rows[ss[:-1], pos]
+        integral = 0.5 * np.diff(t[ss])[:, None] * (rows[ss[1:], vel] + rows[ss[:-1], vel])
+        scale = np.abs(rows[ss, vel]).max() * np.diff(t[ss]).max()
+        assert np.abs(change - integral).max() <= 0.01 * scale
 
 
 def test_warm_start_from_an_output_directory(solved, tmp_path):
