@@ -102,7 +102,9 @@ def test_contact_backoff_leaves_no_violation_on_the_fine_grid(robot, paper_full)
 
 def test_minimum_double_support(robot, paper):
     bound = 0.08
-    cycle = solve(robot, min_double_support=bound)
+    # with the clearance profile: the paper's obstacle at these coarse knots and this
+    # longer DS dips 0.7 mm into the arc between instants (beyond its 0.5 mm tolerance)
+    cycle = solve(robot, min_double_support=bound, swing_clearance="profile", clearance_backoff=0.003)
     # IPOPT relaxes variable bounds by bound_relax_factor max(1, |bound|) = 1e-8 (s here)
     assert cycle.t_ds >= bound - 1e-8
     assert paper.t_ds < bound
