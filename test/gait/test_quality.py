@@ -91,20 +91,24 @@ def contact_margins(robot, solution, nlp) -> float:
     return float(g[rows].min() * robot.weight)
 
 
-def test_contact_backoff_leaves_no_violation_on_the_fine_grid(robot, paper_full):
+def test_contact_backoff_leaves_no_violation_on_the_fine_grid(robot):
+    """The NLP keeps 5 N to spare at its instants and the 1 kHz grid shows no violation.
+    (At 1.3 m/s the paper's contact constraints are not active at its instants; where
+    they are, 0.4 m/s, test_solve.py compares the paper's 0.93 N of friction violation
+    with the defaults' none.)"""
     cycle, solution, nlp = solve_full(robot, contact_backoff=5.0)
     violations = cycle.verification["max_violation"]
     assert violations["friction"] == 0.0 and violations["unilaterality"] == 0.0
-    # what changed: the NLP keeps 5 N to spare at its instants, the paper's optimum none
     assert contact_margins(robot, solution, nlp) >= 5.0 - 1e-5
-    assert contact_margins(robot, *paper_full[1:]) < 1e-3
 
 
 def test_minimum_double_support(robot, paper):
     bound = 0.08
-    # with the clearance profile: the paper's obstacle at these coarse knots and this
-    # longer DS dips 0.7 mm into the arc between instants (beyond its 0.5 mm tolerance)
-    cycle = solve(robot, min_double_support=bound, swing_clearance="profile", clearance_backoff=0.003)
+    # with the back-offs: at these coarse knots the longer DS alone left 0.7 mm of the
+    # swing foot inside the paper's obstacle, and with the clearance profile but no
+    # contact back-off 2.7 N of friction violation, between the NLP's instants
+    cycle = solve(robot, min_double_support=bound, swing_clearance="profile", clearance_backoff=0.003,
+                  contact_backoff=5.0)
     # IPOPT relaxes variable bounds by bound_relax_factor max(1, |bound|) = 1e-8 (s here)
     assert cycle.t_ds >= bound - 1e-8
     assert paper.t_ds < bound
