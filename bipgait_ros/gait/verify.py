@@ -46,6 +46,12 @@ BACKED_OFF_CLEARANCE_TOLERANCE = (0.0, "m (zero: the NLP imposes the profile wit
 
 PENALTY_CLOSURE_TOLERANCE = (1e-3, "m (the penalty of eqs. 17-18 cannot close the loop exactly)")
 
+SWITCH_RESOLUTION = 1e-6
+"""Share of a phase within which a sample counts as the phase switch itself: the switch
+times are the solver's T_DS, T_SS, known to ~1e-8 s (a T_DS on its bound of 0.08 s put
+the first single-support sample at tau = 2e-8, where the toe force is 0 to solver
+precision, -5e-9 N)."""
+
 U_SWAP = (3, 4, 5, 0, 1, 2)
 """Permutation of u = (u4..u9) exchanging the legs."""
 
@@ -160,7 +166,8 @@ def _path_violations(nlp: GaitNLP, ds: dict, ss: dict, l_s: float, tau_ds, tau_s
     judged at the switch where its force vanishes by an equality (the arriving front heel
     at the start of DS, the leaving rear toe at its end, the stance toe at the start of SS
     and the stance heel at its end): there the force is zero to the solver's tolerance,
-    of either sign, and the switch checks (force_jump) judge it."""
+    of either sign, and the switch checks (force_jump) judge it. A sample within
+    SWITCH_RESOLUTION of a switch is that switch."""
     r = nlp.robot
     lim = r.limits
     f = r.friction
@@ -171,20 +178,22 @@ def _path_violations(nlp: GaitNLP, ds: dict, ss: dict, l_s: float, tau_ds, tau_s
     for phase in (ds, ss):
         out["torque"] = max(out["torque"], _excess(phase["u"], -u_max, u_max))
         out["joint_bounds"] = max(out["joint_bounds"], _excess(phase["joints"], joint_lo, joint_hi))
+    after, before = tau_ds > SWITCH_RESOLUTION, tau_ds < 1.0 - SWITCH_RESOLUTION
     forces = ds["forces"]
-    for fx, fy in ((forces[0][tau_ds > 0.0], forces[1][tau_ds > 0.0]),   # front heel
-                   (forces[6][tau_ds < 1.0], forces[7][tau_ds < 1.0])):  # rear toe
+    for fx, fy in ((forces[0][after], forces[1][after]),     # front heel
+                   (forces[6][before], forces[7][before])):  # rear toe
         out["unilaterality"] = max(out["unilaterality"], _excess(fy, 0.0))
         out["friction"] = max(out["friction"], _excess(f * fy - np.abs(fx), 0.0))
     out["foot_ground"] = _excess(ds["feet"][[3, 5]], 0.0)
     tangential, normal = ss["forces"][0], ss["forces"][1] + ss["forces"][3]
-    out["unilaterality"] = max(out["unilaterality"], _excess(ss["forces"][1][tau_ss < 1.0], 0.0),
-                               _excess(ss["forces"][3][tau_ss > 0.0], 0.0))
+    after, before = tau_ss > SWITCH_RESOLUTION, tau_ss < 1.0 - SWITCH_RESOLUTION
+    out["unilaterality"] = max(out["unilaterality"], _excess(ss["forces"][1][before], 0.0),
+                               _excess(ss["forces"][3][after], 0.0))
     out["friction"] = max(out["friction"], _excess(f * normal - np.abs(tangential), 0.0))
     # swing heel and toe, m; as in the NLP not where they touch the ground by the
     # transitions (the toe leaves at the start, the heel lands at the end)
     margins = nlp.swing_clearance(ss, tau_ss)
-    out["swing_clearance"] = max(_excess(margins[0][tau_ss < 1.0], 0.0), _excess(margins[1][tau_ss > 0.0], 0.0))
+    out["swing_clearance"] = max(_excess(margins[0][before], 0.0), _excess(margins[1][after], 0.0))
     if nlp.options.max_normal_force > 0.0:
         bound = nlp.options.max_normal_force * r.weight
         out["normal_force"] = max(_excess(nlp.normal_force(phase), hi=bound) for phase in (ds, ss))

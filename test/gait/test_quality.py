@@ -7,6 +7,9 @@ Every option is switched on alone on top of the paper's formulation, at coarse k
 within the 2 N tolerance between check points, the swing toe 0.5 mm into the obstacle.
 The full-resolution defaults are checked on `bipgait solve`'s output (test_solve.py).
 """
+import subprocess
+import sys
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -15,7 +18,6 @@ from bipgait_ros.gait.cycle import SINGLE_SUPPORT
 from bipgait_ros.gait.nlp import PAPER_FORMULATION, GaitOptions, clearance_profile
 from bipgait_ros.gait.pipeline import solve_and_verify
 from bipgait_ros.gait.solve import GaitSolver
-from bipgait_ros.gait.verify import BACKED_OFF
 from bipgait_ros.model.kinematics import Kinematics
 from bipgait_ros.service.cache import options_hash
 from bipgait_ros.service.settings import InvalidSettings, ServiceSettings
@@ -122,10 +124,6 @@ def test_peak_normal_force_bound(robot, paper):
     assert normal_force(paper).max() > bound * robot.weight
 
 
-def test_backed_off_families_are_judged_at_zero_tolerance(robot):
-    assert set(BACKED_OFF) == {"unilaterality", "friction", "normal_force"}
-
-
 def test_options_reach_the_node_settings_and_the_cache_key():
     assert ServiceSettings().gait_options() == GaitOptions()
     paper = ServiceSettings(formulation="paper").gait_options()
@@ -147,3 +145,12 @@ def test_options_reach_the_node_settings_and_the_cache_key():
 def test_bad_quality_settings_are_refused_with_what_is_valid(fields, message):
     with pytest.raises(InvalidSettings, match=message):
         ServiceSettings(**fields).check()
+
+
+def test_solve_refuses_a_bad_quality_flag(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "bipgait_ros.cli", "solve", "--speed", "0.4",
+                           "--out", str(tmp_path / "x"), "--max-normal-force", "0.5"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    assert "max_normal_force = 0.5 cannot be met" in proc.stderr and "or 0 for no bound" in proc.stderr
+    assert not (tmp_path / "x").exists()

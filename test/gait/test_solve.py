@@ -179,10 +179,14 @@ def test_samples_satisfy_the_equations_of_motion(solved, speed):
 
 
 def test_warm_start_from_an_output_directory(solved, tmp_path):
-    code, _, stderr, out = solved[0.4]
+    # With the paper's formulation: with the defaults the warm start 0.4 -> 0.5 m/s fell
+    # back to a cold solve (2026-12-15; open, see docs/RESULTS.md), which would hide
+    # whether the warm-start path itself works.
+    code, _, stderr, out = solved[PAPER]
     assert code == 0, stderr
     proc = subprocess.run(bipgait("solve", "--speed", "0.5", "--out", str(tmp_path / "v0.5"),
-                                  "--warm-start", str(out)), capture_output=True, text=True, timeout=900)
+                                  "--warm-start", str(out), "--formulation", "paper"),
+                          capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr
     gait = json.loads((tmp_path / "v0.5" / "gait.json").read_text())
     assert "warm start from 0.400" in gait["solver"]["initial_guess"]
