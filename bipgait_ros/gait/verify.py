@@ -5,7 +5,10 @@ every constraint is re-evaluated on a uniform grid of at least 1 kHz, together w
 closure drift (eq. 10), the jumps of state, torques and contact wrenches across both
 phase switches ((m), and (f) -> (i) with the legs swapped, which is also the period's
 end), and the accuracy of the criterion's quadrature. A solution whose worst violation
-of any family exceeds its tolerance is reported as failed, never as optimal.
+of any family exceeds its tolerance is reported as failed, never as optimal. Families
+the NLP imposes with a back-off (GaitOptions.contact_backoff: unilaterality, friction,
+normal force; clearance_backoff: the swing clearance profile) are judged at zero
+tolerance: any violation at all on the grid fails the solution.
 """
 from __future__ import annotations
 
@@ -14,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bipgait_ros.gait.cycle import DOUBLE_SUPPORT, SINGLE_SUPPORT, GaitCycle
-from bipgait_ros.gait.nlp import OBSTACLE_SCALE, GaitNLP
+from bipgait_ros.gait.nlp import BACKED_OFF, GaitNLP
 from bipgait_ros.gait.solve import GaitSolution
 from bipgait_ros.gait.splines import gauss_legendre_points
 from bipgait_ros.gait.transitions import SWAP
@@ -26,7 +29,8 @@ TOLERANCES = {
     "friction": (2.0, "N"),
     "torque": (0.5, "N m"),
     "joint_bounds": (2e-3, "rad"),
-    "obstacle": (5e-4, "m"),
+    "swing_clearance": (5e-4, "m"),
+    "normal_force": (2.0, "N"),
     "foot_ground": (5e-4, "m"),
     "step_length": (1e-6, "m"),
     "closure_drift": (1e-7, "m"),
@@ -37,7 +41,16 @@ TOLERANCES = {
     "quadrature": (1e-3, "relative change of J on doubling the Gauss points"),
 }
 
+BACKED_OFF_TOLERANCE = (0.0, "N (zero: the NLP imposes these with GaitOptions.contact_backoff to spare)")
+BACKED_OFF_CLEARANCE_TOLERANCE = (0.0, "m (zero: the NLP imposes the profile with GaitOptions.clearance_backoff to spare)")
+
 PENALTY_CLOSURE_TOLERANCE = (1e-3, "m (the penalty of eqs. 17-18 cannot close the loop exactly)")
+
+SWITCH_RESOLUTION = 1e-6
+"""Share of a phase within which a sample counts as the phase switch itself: the switch
+times are the solver's T_DS, T_SS, known to ~1e-8 s (a T_DS on its bound of 0.08 s put
+the first single-support sample at tau = 2e-8, where the toe force is 0 to solver
+precision, -5e-9 N)."""
 
 U_SWAP = (3, 4, 5, 0, 1, 2)
 """Permutation of u = (u4..u9) exchanging the legs."""
@@ -110,12 +123,13 @@ def sample_step(nlp: GaitNLP, z, p, rate_hz: float = 1000.0):
     n = max(int(round(step_time * rate_hz)) + 1, 3)
     t = np.linspace(0.0, step_time, n)
     starts = np.concatenate([[0.0], np.cumsum(durations)])
-    per_phase, phase_column = {}, np.empty(n, dtype=int)
+    per_phase, taus, phase_column = {}, {}, np.empty(n, dtype=int)
     for k, key in enumerate(nlp.phase_keys):
         last = k == len(nlp.phase_keys) - 1
         mask = (t >= starts[k]) & ((t <= starts[k + 1]) if last else (t < starts[k + 1]))
         tau = np.clip((t[mask] - starts[k]) / durations[k], 0.0, 1.0)
         per_phase[key] = _phase_samples(nlp, key, data[key], durations[k], nlp.geometry(key, l_rear, l_s), tau)
+        taus[key] = tau
         phase_column[mask] = DOUBLE_SUPPORT if nlp.phase_model[key] == "double_support" else SINGLE_SUPPORT
     framed = {key: per_phase[key] if k == 0 or nlp.phase_model[nlp.phase_keys[k - 1]] == "double_support"
               else _in_step_frame(per_phase[key], l_s) for k, key in enumerate(nlp.phase_keys)}
@@ -128,7 +142,8 @@ def sample_step(nlp: GaitNLP, z, p, rate_hz: float = 1000.0):
               for keys in by_model.values())
     rear_toe_x = np.concatenate([np.full(per_phase[key]["q"].shape[1], l_f - nlp.geometry(key, l_rear, l_s)[0])
                                  for key in by_model["double_support"]])
-    violations = _path_violations(nlp, ds, ss, rear_toe_x)
+    tau_ds, tau_ss = (np.concatenate([taus[key] for key in keys]) for keys in by_model.values())
+    violations = _path_violations(nlp, ds, ss, rear_toe_x, tau_ds, tau_ss)
     if nlp.kind.periodic:
         violations["step_length"] = max(nlp.options.min_step_length - l_s, l_s - nlp.options.max_step_length, 0.0)
     violations.update(_switch_jumps(nlp, data, durations, l_rear, l_s, p))
@@ -138,9 +153,14 @@ def sample_step(nlp: GaitNLP, z, p, rate_hz: float = 1000.0):
     tolerances = dict(TOLERANCES)
     if nlp.options.closure == "penalty":
         tolerances["closure_drift"] = PENALTY_CLOSURE_TOLERANCE
+    if nlp.options.contact_backoff > 0.0:
+        tolerances.update(dict.fromkeys(BACKED_OFF, BACKED_OFF_TOLERANCE))
+    if nlp.options.swing_clearance == "profile" and nlp.options.clearance_backoff > 0.0:
+        tolerances["swing_clearance"] = BACKED_OFF_CLEARANCE_TOLERANCE
     failures = [f"{k}: {v:.3g} > {tolerances[k][0]:.3g} {tolerances[k][1]}"
                 for k, v in violations.items() if v > tolerances[k][0]]
-    fractions = {k: v / tolerances[k][0] for k, v in violations.items()}
+    # a family judged at zero tolerance counts as a whole tolerance once violated at all
+    fractions = {k: v / tolerances[k][0] if tolerances[k][0] > 0 else float(v > 0) for k, v in violations.items()}
     worst = max(fractions, key=fractions.get)
     verification = Verification(violations, passed=not failures, failures=failures,
                                 worst_fraction=float(fractions[worst]), worst_family=worst)
@@ -192,24 +212,44 @@ def _excess(values, lo=-np.inf, hi=np.inf) -> float:
     return float(max(np.max(lo_arr - values), np.max(values - hi_arr), 0.0))
 
 
-def _path_violations(nlp: GaitNLP, ds: dict, ss: dict, rear_toe_x: np.ndarray) -> dict:
+def _path_violations(nlp: GaitNLP, ds: dict, ss: dict, rear_toe_x: np.ndarray, tau_ds, tau_ss) -> dict:
+    """Worst violation per path-constraint family on the samples (the phases' normalised
+    times tau_ds, tau_ss, side by side as ds and ss; rear_toe_x: the rear toe's ground
+    point at each double-support sample). As in the NLP, a contact point's unilaterality
+    and friction are not judged at the switch where its force vanishes by an equality
+    (the arriving front heel at the start of DS, the leaving rear toe at its end, the
+    stance toe at the start of SS and the stance heel at its end): there the force is
+    zero to the solver's tolerance, of either sign, and the switch checks (force_jump)
+    judge it. A sample within SWITCH_RESOLUTION of a switch is that switch."""
     r = nlp.robot
     lim = r.limits
     f = r.friction
     u_max = np.array(lim.torque)[:, None]
     joint_lo, joint_hi = (np.array(b)[:, None] for b in lim.joint_bounds)
-    out = {k: 0.0 for k in ("unilaterality", "friction", "torque", "joint_bounds", "obstacle", "foot_ground")}
+    out = {k: 0.0 for k in ("unilaterality", "friction", "torque", "joint_bounds", "swing_clearance",
+                            "foot_ground", "normal_force")}
     for phase in (ds, ss):
         out["torque"] = max(out["torque"], _excess(phase["u"], -u_max, u_max))
         out["joint_bounds"] = max(out["joint_bounds"], _excess(phase["joints"], joint_lo, joint_hi))
-    fx, fy = ds["forces"][[0, 6]], ds["forces"][[1, 7]]
-    out["unilaterality"] = _excess(fy, 0.0)
-    out["friction"] = _excess(f * fy - np.abs(fx), 0.0)
+    after, before = tau_ds > SWITCH_RESOLUTION, tau_ds < 1.0 - SWITCH_RESOLUTION
+    forces = ds["forces"]
+    for fx, fy in ((forces[0][after], forces[1][after]),     # front heel
+                   (forces[6][before], forces[7][before])):  # rear toe
+        out["unilaterality"] = max(out["unilaterality"], _excess(fy, 0.0))
+        out["friction"] = max(out["friction"], _excess(f * fy - np.abs(fx), 0.0))
     out["foot_ground"] = _excess(ds["feet"][[3, 5]], 0.0)
     tangential, normal = ss["forces"][0], ss["forces"][1] + ss["forces"][3]
-    out["unilaterality"] = max(out["unilaterality"], _excess(ss["forces"][[1, 3]], 0.0))
+    after, before = tau_ss > SWITCH_RESOLUTION, tau_ss < 1.0 - SWITCH_RESOLUTION
+    out["unilaterality"] = max(out["unilaterality"], _excess(ss["forces"][1][before], 0.0),
+                               _excess(ss["forces"][3][after], 0.0))
     out["friction"] = max(out["friction"], _excess(f * normal - np.abs(tangential), 0.0))
-    out["obstacle"] = _excess(ss["obstacle"] * OBSTACLE_SCALE, 0.0)  # swing heel and toe, m
+    # swing heel and toe, m; as in the NLP not where they touch the ground by the
+    # transitions (the toe leaves at the start, the heel lands at the end)
+    margins = nlp.swing_clearance(ss, tau_ss)
+    out["swing_clearance"] = max(_excess(margins[0][before], 0.0), _excess(margins[1][after], 0.0))
+    if nlp.options.max_normal_force > 0.0:
+        bound = nlp.options.max_normal_force * r.weight
+        out["normal_force"] = max(_excess(nlp.normal_force(phase), hi=bound) for phase in (ds, ss))
     l_f = r.foot_geometry.sole_length
     # Closure (eq. 10) and the stance foot: contact points stay on their ground points.
     rear_toe = np.vstack([rear_toe_x, np.zeros_like(rear_toe_x)])

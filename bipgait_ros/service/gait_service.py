@@ -2,7 +2,9 @@
 record, answer.
 
 :class:`GaitService` is what the node's ``~/get_gait`` and ``~/compute_gait`` call
-(from any number of threads at once). A request goes:
+(from any number of threads at once). :meth:`GaitService.request` returns at once with
+a future of the answer; the slow steps run on the service's I/O threads and in the
+solver processes, never in the caller's thread. A request goes:
 
 1. :func:`~bipgait_ros.service.requests.check_speed` against the current speed range;
    the speed is then rounded to the cache's 1 mm/s and solved at exactly that speed.
@@ -12,23 +14,29 @@ record, answer.
 3. Otherwise a solve in a worker process (:class:`~bipgait_ros.service.workers.SolverPool`),
    warm-started from the nearest cached speed. Requests for a key already being solved
    join that solve (one solve per key); each waiter may cancel on its own, and the solve
-   stops when no waiter is left.
+   stops when no waiter is left. At most ``max_queued_solves`` distinct new speeds are
+   solving or queued; one more is refused at once (reason ``busy``).
 4. A verified optimum is stored (memory, then disk, atomically) and recorded as a
-   rosbag2 bag whose name the server chooses; a failure is answered with the solver's
-   reason and is neither cached nor recorded.
+   rosbag2 bag whose name the server chooses (an existing one is read whole first and
+   recorded again if damaged); a failure is answered with the solver's reason and is
+   neither cached nor recorded.
 5. The answer carries the period as the JointTrajectory serves it: resampled at
    ``trajectory_rate_hz`` (:func:`~bipgait_ros.export.ros_convention.trajectory_period`,
    built once per gait and rate); the bag's ``trajectory`` topic holds the same one.
 
-Unwritable cache or bag directories are reported in the answer's message and the log;
-the gait is still served (from memory).
+Unwritable cache or bag directories (or a full disk) are reported in the answer's
+message and the log; the gait is still served (from memory). Temporary files left by a
+writer that was killed are removed at start-up.
 """
 from __future__ import annotations
 
 import logging
+import math
 import os
 import threading
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
@@ -49,6 +57,10 @@ FIGURE_FIELDS = {
 }
 
 
+IO_THREADS = 4
+"""Threads for disk loads, warm-start look-ups and cache/bag writes (GIL-bound work)."""
+
+
 @dataclass
 class CacheEntry:
     """A verified gait in memory: solution, cycle, ROS period, figures, where it is kept."""
@@ -62,23 +74,64 @@ class CacheEntry:
     cache_path: str = ""
     bag_path: str = ""
     bag_error: str = ""
+    bag_signature: tuple | None = None  # (size, mtime) of the bag's files when checked
     warm_from: float | None = None
     trajectory: tuple | None = None  # (rate_hz, the period resampled for the JointTrajectory)
 
 
+class GaitRequest:
+    """One client's request in progress (:meth:`GaitService.request`).
+
+    ``future``: a ``concurrent.futures.Future`` of its :class:`GaitAnswer` (done at once
+    for refusals and gaits in memory); :meth:`cancel` withdraws it (the solve stops when
+    its last request is withdrawn); ``on_progress`` receives the solver's progress.
+    """
+
+    def __init__(self, service: "GaitService", speed, on_progress=None):
+        self.service = service
+        self.speed = speed
+        self.on_progress = on_progress
+        self.future: Future = Future()
+        self.flight: _Flight | None = None
+
+    def answer(self, answer: GaitAnswer) -> None:
+        if not self.future.done():
+            self.future.set_result(answer)
+
+    def cancel(self) -> None:
+        self.service._withdraw(self)
+
+
 @dataclass
 class _Flight:
-    """One solve in progress and the requests waiting for it."""
+    """One load or solve of a key in progress and the requests waiting for it.
+
+    ``solving`` False: the key is read from the disk cache (a bad file turns it into a
+    solve); True: it counts against ``max_queued_solves``."""
 
     key: cachemod.CacheKey
-    warm_from: float | None
+    solving: bool
     started: float
+
+    @property
+    def speed(self) -> float:
+        return self.key.speed
+
+    warm_from: float | None = None
     task_id: int = 0
-    waiters: int = 0
-    listeners: list = field(default_factory=list)
-    done: threading.Event = field(default_factory=threading.Event)
-    answer: GaitAnswer | None = None
+    withdrawn: bool = False
+    waiters: list = field(default_factory=list)
     last_progress: TaskProgress | None = None
+
+
+def _signature(bag: Path) -> tuple | None:
+    """(name, size, mtime) of the files of a bag directory; None if there is none. A
+    bag changed (cut short, rewritten) after it was checked has another signature."""
+    try:
+        return tuple(sorted((e.name, e.stat().st_size, e.stat().st_mtime_ns)
+                            for e in os.scandir(bag) if e.is_file()))
+    except OSError:
+        return None
 
 
 def bag_name(key: cachemod.CacheKey, rate_hz: float, n_periods: int,
@@ -121,12 +174,20 @@ class GaitService:
         self.bag_dir = self.settings.resolved_bag_dir()
         self.cache_dir_error = self._ensure_dir(self.cache_dir, "cache")
         self.bag_dir_error = self._ensure_dir(self.bag_dir, "bag")
+        self._remove_abandoned()
+        if self.settings.seed_dir and not self.cache_dir_error:
+            from bipgait_ros.studies.seed import seed_cache
+
+            seed_cache(self.settings.seed_dir, self.robot, self.options, self.cache_dir, self._log)
         self._disk: dict[int, Path] = cachemod.scan(self.cache_dir, self._digest)
         self.stats = {"solves": 0, "cache_hits": 0, "disk_loads": 0, "corrupt_entries": 0,
                       "joined": 0, "failures": 0}
         # ``pool``: anything with SolverPool's submit/cancel/close (tests pass a fake).
         self._pool = pool if pool is not None else SolverPool(
             self.robot_file, self.options, self.settings.solver_workers)
+        # Disk loads, warm-start look-ups, cache and bag writes run here, never in the
+        # caller's thread: a request returns at once with a future (see request()).
+        self._io = ThreadPoolExecutor(max_workers=IO_THREADS, thread_name_prefix="bipgait-io")
         self._prewarm_thread: threading.Thread | None = None
         self._closed = False
 
@@ -164,6 +225,13 @@ class GaitService:
         self._closed = True
         if self._pool is not None:
             self._pool.close()
+        self._io.shutdown(wait=True, cancel_futures=True)
+        with self._lock:
+            flights, self._flights = list(self._flights.values()), {}
+        for flight in flights:
+            for req in flight.waiters:
+                req.answer(refusal("the service is shutting down", flight.key.speed,
+                                   reason="cancelled"))
 
     @property
     def nlp(self):
@@ -183,20 +251,117 @@ class GaitService:
                  on_progress: Callable[[TaskProgress], None] | None = None,
                  cancel: threading.Event | None = None) -> GaitAnswer:
         """The answer to one request (blocks until solved, failed or cancelled)."""
+        req = self.request(speed, recompute, on_progress)
+        while True:
+            try:
+                return req.future.result(timeout=0.05)
+            except FutureTimeout:
+                if cancel is not None and cancel.is_set():
+                    req.cancel()
+
+    def request(self, speed, recompute: bool = False,
+                on_progress: Callable[[TaskProgress], None] | None = None) -> GaitRequest:
+        """Start answering one request; returns at once (:class:`GaitRequest`).
+
+        Refusals and gaits in memory whose bag is recorded are answered before it
+        returns; a request for a key being loaded or solved joins that work; a disk
+        entry is loaded, a new speed solved, in the background. A new speed beyond
+        ``max_queued_solves`` distinct ones already solving or queued is refused
+        (reason ``busy``); cached gaits are always served.
+        """
         settings = self.settings
+        req = GaitRequest(self, speed, on_progress)
         try:
             v = check_speed(speed, settings.min_speed, settings.max_speed)
         except InvalidRequest as exc:
-            return refusal(str(exc), speed, reason="out_of_range")
+            req.answer(refusal(str(exc), speed, reason="out_of_range"))
+            return req
         key = self.key_for(v)
-        if not recompute:
-            entry = self._cached(key)
-            if entry is not None:
-                with self._lock:
-                    self.stats["cache_hits"] += 1
-                self._ensure_bag(entry, settings)
-                return self._answer(entry, settings, from_cache=True)
-        return self._solve(key, recompute, on_progress, cancel)
+        with self._lock:
+            if self._closed:
+                req.answer(refusal("the service is shutting down", v, reason="cancelled"))
+                return req
+            entry = None if recompute else self._memory.get(key.mm_per_s)
+            if entry is None:
+                flight = self._flights.get(key.mm_per_s)
+                if flight is not None:
+                    self.stats["joined"] += 1
+                    flight.waiters.append(req)
+                    req.flight = flight
+                    return req
+                solving = recompute or key.mm_per_s not in self._disk
+                if solving and self._pool is None:
+                    req.answer(refusal("this service has no solver workers", v,
+                                       reason="solver_failure"))
+                    return req
+                queued = sum(f.solving for f in self._flights.values())
+                if solving and queued >= settings.max_queued_solves:
+                    req.answer(self._busy(key, queued, settings))
+                    return req
+                flight = _Flight(key, solving, time.monotonic(), waiters=[req])
+                req.flight = flight
+                self._flights[key.mm_per_s] = flight
+            else:
+                self.stats["cache_hits"] += 1
+        if entry is not None:
+            if self._bag_ready(entry, settings):
+                req.answer(self._answer(entry, settings, from_cache=True))
+            else:
+                self._background(self._record_and_answer, req, entry, settings)
+            return req
+        self._background(self._solve if flight.solving else self._load, flight)
+        return req
+
+    def _busy(self, key, queued: int, settings: ServiceSettings) -> GaitAnswer:
+        cached = self.cached_speeds()
+        have = (f"{len(cached)} solved gaits ({fmt_speed(cached[0])} to {fmt_speed(cached[-1])} "
+                "m/s) are served at once" if cached else "no gait is solved yet")
+        return refusal(
+            f"busy: {queued} new speeds are being solved or wait for a solver "
+            f"(max_queued_solves = {settings.max_queued_solves}), so "
+            f"{fmt_speed(key.speed)} m/s is not queued; ask again when one finishes ({have})",
+            key.speed, reason="busy")
+
+    def _background(self, fn, *args) -> None:
+        """Run ``fn(*args)`` on the I/O threads (inline once they are shut down)."""
+        try:
+            self._io.submit(self._guarded, fn, *args)
+        except RuntimeError:  # shut down: finish here so no request waits forever
+            self._guarded(fn, *args)
+
+    def _guarded(self, fn, *args) -> None:
+        try:
+            fn(*args)
+        except Exception as exc:  # noqa: BLE001 - every waiter must get an answer
+            self._logger.exception("serving a request failed")
+            target = args[0]  # a _Flight or a GaitRequest
+            answer = refusal(f"internal error while serving the gait: {exc}",
+                             getattr(target, "speed", math.nan), reason="solver_failure")
+            if isinstance(target, _Flight):
+                self._land(target, answer)
+            else:
+                target.answer(answer)
+
+    def _record_and_answer(self, req: GaitRequest, entry: CacheEntry, settings) -> None:
+        self._ensure_bag(entry, settings)
+        req.answer(self._answer(entry, settings, from_cache=True))
+
+    def _withdraw(self, req: GaitRequest) -> None:
+        """A client gave up: answer it 'cancelled'; the last one stops the solve."""
+        flight = req.flight
+        stop = False
+        with self._lock:
+            if flight is not None and req in flight.waiters:
+                flight.waiters.remove(req)
+                if not flight.waiters and flight.solving:
+                    flight.withdrawn = stop = True
+                    if self._flights.get(flight.key.mm_per_s) is flight:
+                        del self._flights[flight.key.mm_per_s]  # a new request starts afresh
+        req.answer(refusal(f"cancelled: the request for {fmt_speed(req.speed)} m/s was "
+                           "cancelled before the gait was solved", req.speed, reason="cancelled"))
+        if stop and flight.task_id:
+            self._pool.cancel(flight.task_id)
+            self._log(logging.INFO, f"solve of {flight.key} cancelled by its last client")
 
     def cached_speeds(self) -> list[float]:
         with self._lock:
@@ -208,15 +373,41 @@ class GaitService:
             return self._memory.get(self.key_for(speed).mm_per_s)
 
     # ----------------------------------------------------------------- cache
-    def _cached(self, key: cachemod.CacheKey) -> CacheEntry | None:
+    def _bag_ready(self, entry: CacheEntry, settings: ServiceSettings) -> bool:
+        """Whether the entry's bag for these settings is recorded and unchanged since it
+        was checked (or cannot be recorded): a stat, no read."""
+        if self.bag_dir_error:
+            return True
+        name = bag_name(entry.key, settings.stream_rate_hz, settings.bag_periods,
+                        settings.trajectory_rate_hz)
+        return entry.bag_path == str(self.bag_dir / name) and entry.bag_signature == _signature(
+            self.bag_dir / name)
+
+    def _load(self, flight: _Flight) -> None:
+        """I/O thread: a disk entry into memory, then answer; a bad file is solved."""
+        key = flight.key
         with self._lock:
-            entry = self._memory.get(key.mm_per_s)
-            if entry is not None:
-                return entry
             path = self._disk.get(key.mm_per_s)
-        if path is None:
-            return None
-        return self._load_disk(key, path)
+        entry = self._load_disk(key, path) if path is not None else None
+        if entry is None:
+            with self._lock:
+                flight.solving = True
+            self._solve(flight)
+            return
+        settings = self.settings
+        self._ensure_bag(entry, settings)
+        with self._lock:
+            self.stats["cache_hits"] += 1
+        self._land(flight, self._answer(entry, settings, from_cache=True))
+
+    def _land(self, flight: _Flight, answer: GaitAnswer) -> None:
+        """Give every request of ``flight`` its answer; the key is free again."""
+        with self._lock:
+            if self._flights.get(flight.key.mm_per_s) is flight:
+                del self._flights[flight.key.mm_per_s]
+            waiters, flight.waiters = list(flight.waiters), []
+        for req in waiters:
+            req.answer(answer)
 
     def _load_disk(self, key: cachemod.CacheKey, path: Path) -> CacheEntry | None:
         try:
@@ -271,46 +462,27 @@ class GaitService:
                           warm_from=warm_from)
 
     # ----------------------------------------------------------------- solving
-    def _solve(self, key, recompute, on_progress, cancel) -> GaitAnswer:
-        if self._pool is None:
-            return refusal("this service has no solver workers", key.speed, reason="solver_failure")
+    def _solve(self, flight: _Flight) -> None:
+        """I/O thread: warm start from the nearest cached speed, hand the solve to a
+        worker; its outcome comes back through :meth:`_finish`."""
+        key = flight.key
+        warm = self._nearest(key, exclude_self=True)
         with self._lock:
-            flight = self._flights.get(key.mm_per_s)
-            if flight is None:
-                warm = self._nearest(key, exclude_self=True)
-                flight = _Flight(key, warm.key.speed if warm else None, time.monotonic())
-                self._flights[key.mm_per_s] = flight
-                flight.task_id, future = self._pool.submit(
-                    key.speed, warm.solution if warm else None,
-                    on_progress=lambda p, f=flight: self._progress(f, p))
-                future.add_done_callback(lambda fut, f=flight: self._finish(f, fut.result()))
-                self._log(logging.INFO, f"solving {key} "
-                          + (f"warm from {fmt_speed(warm.key.speed)} m/s" if warm else "cold"))
-            else:
-                self.stats["joined"] += 1
-            flight.waiters += 1
-            if on_progress is not None:
-                flight.listeners.append(on_progress)
-        while not flight.done.wait(0.05):
-            if cancel is not None and cancel.is_set():
-                with self._lock:
-                    flight.waiters -= 1
-                    if on_progress in flight.listeners:
-                        flight.listeners.remove(on_progress)
-                    last = flight.waiters == 0 and not flight.done.is_set()
-                if last:
-                    self._pool.cancel(flight.task_id)
-                    self._log(logging.INFO, f"solve of {key} cancelled by its last client")
-                return refusal(f"cancelled: the request for {fmt_speed(key.speed)} m/s was "
-                               "cancelled before the gait was solved", key.speed, reason="cancelled")
-        with self._lock:
-            flight.waiters -= 1
-        return flight.answer
+            if flight.withdrawn:
+                return
+            flight.warm_from = warm.key.speed if warm else None
+            flight.task_id, future = self._pool.submit(
+                key.speed, warm.solution if warm else None,
+                on_progress=lambda p, f=flight: self._progress(f, p))
+        self._log(logging.INFO, f"solving {key} "
+                  + (f"warm from {fmt_speed(warm.key.speed)} m/s" if warm else "cold"))
+        future.add_done_callback(
+            lambda fut, f=flight: self._background(self._finish, f, fut.result()))
 
     def _progress(self, flight: _Flight, p: TaskProgress) -> None:
         flight.last_progress = p
         with self._lock:
-            listeners = list(flight.listeners)
+            listeners = [r.on_progress for r in flight.waiters if r.on_progress is not None]
         for listener in listeners:
             try:
                 listener(p)
@@ -318,26 +490,18 @@ class GaitService:
                 self._logger.exception("progress listener failed")
 
     def _finish(self, flight: _Flight, outcome: TaskOutcome) -> None:
-        """Runs once per solve (pool's result thread): store, record, answer the waiters."""
+        """I/O thread, once per solve: store, record, answer the waiters."""
         key = flight.key
-        try:
-            if outcome.success:
-                answer = self._store_solved(flight, outcome.result)
-            else:
-                with self._lock:
-                    self.stats["failures"] += 1
-                label = outcome.reason.replace("_", " ")
-                self._log(logging.WARNING if outcome.reason != "cancelled" else logging.INFO,
-                          f"no gait at {key}: {outcome.reason}: {outcome.message}")
-                answer = refusal(f"{label}: {outcome.message}", key.speed, reason=outcome.reason)
-        except Exception as exc:  # noqa: BLE001 - the waiters must get an answer
-            self._logger.exception("storing the solved gait failed")
-            answer = refusal(f"internal error while storing the gait: {exc}", key.speed,
-                             reason="solver_failure")
-        flight.answer = answer
-        with self._lock:
-            self._flights.pop(key.mm_per_s, None)
-        flight.done.set()
+        if outcome.success:
+            answer = self._store_solved(flight, outcome.result)
+        else:
+            with self._lock:
+                self.stats["failures"] += 1
+            label = outcome.reason.replace("_", " ")
+            self._log(logging.WARNING if outcome.reason != "cancelled" else logging.INFO,
+                      f"no gait at {key}: {outcome.reason}: {outcome.message}")
+            answer = refusal(f"{label}: {outcome.message}", key.speed, reason=outcome.reason)
+        self._land(flight, answer)
 
     def _store_solved(self, flight: _Flight, result) -> GaitAnswer:
         key = flight.key
@@ -397,10 +561,12 @@ class GaitService:
             return
         name = bag_name(entry.key, rate, periods, traj_rate)
         path = self.bag_dir / name
-        if entry.bag_path == str(path) and os.path.isdir(entry.bag_path):
+        if entry.bag_path == str(path) and entry.bag_signature == _signature(path):
             return
         with self._bag_lock:  # one writer per bag name
-            if not (path / "metadata.yaml").is_file():
+            if path.exists() and not self._bag_whole(path):
+                self._discard_bag(path)
+            if not path.exists():
                 try:
                     write_gait_bag(entry.period, self.bag_dir, name, rate_hz=rate, n_periods=periods,
                                    trajectory=self.trajectory_of(entry, traj_rate),
@@ -411,10 +577,31 @@ class GaitService:
                     pass
                 except OSError as exc:
                     self._log(logging.ERROR, f"cannot record the bag {path}: {exc}")
-                    entry.bag_path = ""
+                    entry.bag_path, entry.bag_signature = "", None
                     entry.bag_error = str(exc)
                     return
-            entry.bag_path = str(path)
+            entry.bag_path, entry.bag_signature, entry.bag_error = str(path), _signature(path), ""
+
+    def _bag_whole(self, path: Path) -> bool:
+        """Read the whole existing bag before reusing it (once per process and file)."""
+        from bipgait_ros.export.bag import BagError, check_bag
+
+        try:
+            check_bag(path)
+            return True
+        except (BagError, OSError) as exc:
+            self._log(logging.WARNING, f"bag not served, will record it again: {exc}")
+            return False
+
+    def _discard_bag(self, path: Path) -> None:
+        """Move a damaged bag aside (``<name>.damaged-<time>``) for inspection or
+        ``bipgait bag recover``; its name is then free for a new recording."""
+        aside = path.with_name(f"{path.name}.damaged-{time.strftime('%Y%m%dT%H%M%S')}")
+        try:
+            os.rename(path, aside)
+            self._log(logging.WARNING, f"moved the damaged bag to {aside}")
+        except OSError as exc:
+            self._log(logging.ERROR, f"cannot move the damaged bag {path} aside: {exc}")
 
     # ----------------------------------------------------------------- answers
     def _answer(self, entry: CacheEntry, settings: ServiceSettings, *, from_cache: bool,
@@ -442,6 +629,19 @@ class GaitService:
             trajectory=self.trajectory_of(entry, settings.trajectory_rate_hz),
             key=entry.key,
         )
+
+    def _remove_abandoned(self) -> None:
+        """Start-up: remove the temporary files of writers that were killed (half cache
+        files, half bags), so they never pile up; live writers' files are locked."""
+        from bipgait_ros.export.bag import remove_abandoned_bags
+
+        removed = []
+        if not self.cache_dir_error:
+            removed += cachemod.remove_abandoned_temp_files(self.cache_dir)
+        if not self.bag_dir_error:
+            removed += remove_abandoned_bags(self.bag_dir)
+        for path in removed:
+            self._log(logging.WARNING, f"removed {path}, left half-written by a writer that died")
 
     def _ensure_dir(self, path: Path, what: str) -> str:
         """'' if ``path`` is a writable directory (created if needed), else why not."""

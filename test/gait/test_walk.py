@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, STOP_STEP, GaitNLP
-from bipgait_ros.gait.pipeline import solve_and_verify
+from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
 from bipgait_ros.gait.phases import Phases
 from bipgait_ros.gait.steps import BoundaryState, Step, StepSolvers, rest_stance, solve_transition
 from bipgait_ros.gait.transitions import SWAP
 from bipgait_ros.gait.verify import TOLERANCES
-from bipgait_ros.gait.walk import JUNCTION_FAMILIES, Walk, WalkError, WalkPlanner, junction_mismatch, parse_plan
+from bipgait_ros.gait.walk import JUNCTION_FAMILIES, Walk, WalkError, WalkPlanner, parse_plan
 from bipgait_ros.model.dynamics import BipedDynamics
 from bipgait_ros.model.robot import load_robot
 
@@ -155,3 +155,88 @@ def test_rest_stance_is_static_with_both_feet_flat_side_by_side():
     assert rest.forces[1] > 0.05 * robot.weight * 0.99 and rest.forces[7] > 0.05 * robot.weight * 0.99
     knees = (rest.q[4] - rest.q[3], rest.q[7] - rest.q[6])
     assert max(knees) <= -0.2 + 1e-6
+
+
+def test_walk_exports_one_continuous_ros_stream_and_bag(solved, tmp_path):
+    """The ROS export of a walk: stamps increase, odometry advances by each step's own
+    length without a jump, legs alternate, and the non-looping bag reads back."""
+    from bipgait_ros.export.bag import read_bag, write_gait_bag
+    from bipgait_ros.export.ros_convention import ros_period_from_walk
+
+    _, a, b, tr = solved
+    walk = Walk()
+    walk.extend([Step.from_cycle(a), Step.from_cycle(a), tr, Step.from_cycle(b)])
+    period = ros_period_from_walk(walk.steps, walk.x_offsets)
+    assert np.all(np.diff(period.t) > 0) and period.t[-1] == pytest.approx(walk.duration)
+    dt = np.diff(period.t)
+    dx = np.diff(period.base_pose[:, 0])
+    assert np.all(np.abs(dx) <= 1.01 * np.abs(period.base_rate[:, 0]).max() * dt + 1e-9)  # no odometry jump
+    for values, rates in ((period.position, period.velocity), (period.velocity, period.acceleration)):
+        jumps = np.abs(np.diff(values, axis=0)).max(axis=0)  # what the derivatives allow over one sample
+        assert np.all(jumps <= 1.05 * np.abs(rates).max(axis=0) * dt.max() + 1e-6)
+    # efforts: across a junction no larger a change than between samples inside the steps
+    junction_samples = np.cumsum([len(s.t) - 1 for s in walk.steps])[:-1]
+    effort_steps = np.abs(np.diff(period.effort, axis=0)).max(axis=1)
+    around = np.concatenate([junction_samples - 1, junction_samples])
+    inside = np.delete(effort_steps, around)
+    assert effort_steps[around].max() <= inside.max()
+    # the right leg is the stance leg in even steps, the left in odd ones
+    mid = [np.searchsorted(period.t, t0 + 0.5 * s.step_time) for t0, s in zip(walk.start_times, walk.steps)]
+    assert [bool(period.r_contact[i]) for i in mid] == [True, False, True, False]
+    bag = write_gait_bag(period, tmp_path, "walk_bag", rate_hz=200.0, start_time_ns=10**9, loop=False)
+    stamps = [m.log_time_ns for m in read_bag(bag, topics=["/bipgait/base_odom"])]
+    assert np.all(np.diff(stamps) > 0)
+    assert stamps[-1] - stamps[0] == pytest.approx(walk.duration * 1e9, abs=1e3)
+    odom = [m.msg.pose.pose.position.x for m in read_bag(bag, topics=["/bipgait/base_odom"])]
+    assert odom[-1] == pytest.approx(period.base_pose[-1, 0], abs=1e-9)
+
+
+@pytest.mark.parametrize("plan, message", [
+    ("0:0.4,3:0.8", "ends with a stop"),
+    ("0:2.5,3:0", "out of range"),
+    ("0:nan,3:0", "finite"),
+])
+def test_bipgait_walk_refuses_bad_plans_before_solving(plan, message, tmp_path):
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "bipgait_ros.cli", "walk", "--plan", plan, "--out", str(tmp_path / "w")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+    assert not (tmp_path / "w").exists()  # nothing written
+
+
+class _RoutePlanner(WalkPlanner):
+    """The planner's routing with stand-in steps: one transition bridges at most 0.2 m/s,
+    starts reach at most 0.5 m/s, stops leave from at most 0.6 m/s."""
+
+    def __init__(self):
+        super().__init__(solvers=None, max_speed_change=0.4)
+
+    def transition(self, a, b):
+        if abs(b - a) > 0.2 + 1e-9:
+            raise GaitFailure("infeasible", f"{a} -> {b} too far")
+        return ("transition", a, b)
+
+    def start(self, b):
+        if b > 0.5 + 1e-9:
+            raise GaitFailure("infeasible", "too fast from rest")
+        return ("start", 0.0, b)
+
+    def stop(self, a):
+        if a > 0.6 + 1e-9:
+            raise GaitFailure("infeasible", "too fast to stop")
+        return ("stop", a, 0.0)
+
+
+def test_large_speed_changes_are_chained_through_intermediate_speeds():
+    planner = _RoutePlanner()
+    for a, b in ((0.4, 1.3), (1.3, 0.4), (0.8, 0.9)):
+        route = planner.bridge(a, b)
+        assert route[0][1] == a and route[-1][2] == b
+        assert all(x[2] == y[1] for x, y in zip(route, route[1:]))  # contiguous
+        assert all(abs(t[2] - t[1]) <= 0.2 + 1e-9 for t in route)
+    start = planner.start_to(1.0)
+    assert start[0] == ("start", 0.0, 0.5) and start[-1][2] == 1.0
+    stop = planner.stop_from(1.3)
+    assert stop[-1] == ("stop", 0.6, 0.0) and stop[0][1] == 1.3
