@@ -10,8 +10,9 @@ MuJoCo step) and returns the simulated robot as a one-sample
 it with the same message builders as the reference stream.
 
 The first sample (and any sample more than ``MAX_GAP_S`` after, or before, the
-previous one: a new stream, or a hole in it) puts the robot in the reference's state;
-``restarts`` counts them.
+previous one: a new stream, or a hole in it; or a jump of more than ``MAX_JUMP`` in the
+reference: another gait) puts the robot in the reference's state; ``restarts`` counts
+them.
 """
 from __future__ import annotations
 
@@ -25,6 +26,10 @@ from bipgait_ros.sim.controller import TrackingController
 from bipgait_ros.sim.model import CONTACT_POINTS, build
 from bipgait_ros.sim.simulate import SimSettings, contact_point_forces
 
+MAX_JUMP = 0.2
+"""m or rad: a reference that moves a base coordinate or a joint this much between two
+consecutive samples is a new gait (the streamer switches gaits on its tick grid, so the
+stamps alone do not show it): restart."""
 MAX_GAP_S = 0.05
 """A reference sample this long after (or any time before) the last one restarts: the
 stream skipped samples (a publisher more than 0.1 s late skips, ros/streamer.py) or
@@ -95,11 +100,13 @@ class LiveTracker:
 
     def track(self, ref: ReferenceSample) -> RosPeriod:
         """Simulate up to ``ref.t`` and return the robot's state there."""
-        if self.last is None or not (0.0 <= ref.t - self.t <= MAX_GAP_S):
+        a = self.last.mujoco() if self.last is not None else None
+        b = ref.mujoco()
+        if (a is None or not (0.0 <= ref.t - self.t <= MAX_GAP_S)
+                or np.abs(b[0] - a[0]).max() > MAX_JUMP):
             self.reset(ref)
             return self.state()
         m, d, dt = self.biped.model, self.data, self.settings.model.timestep
-        a, b = self.last.mujoco(), ref.mujoco()
         n = int(np.floor((ref.t - self.t) / dt + 0.5))
         if n > 0:
             # the reference at each MuJoCo step, interpolated between the two samples
