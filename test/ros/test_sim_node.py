@@ -17,6 +17,7 @@ pytest.importorskip("mujoco")
 
 SOLVE_TIMEOUT = 900.0
 LISTEN_S = 6.0
+SWITCH_LISTEN_S = 3.0
 
 
 def _stamp(msg) -> int:
@@ -58,6 +59,7 @@ def test_bipgait_sim_tracks_the_stream(bipgait_node, call_get_gait, ros_node, si
               ("od", Odometry, "/bipgait_sim/base_odom"),
               ("l", WrenchStamped, "/bipgait_sim/l_foot_wrench"),
               ("r", WrenchStamped, "/bipgait_sim/r_foot_wrench"))
+    first_od = 0  # simulated odometry messages of the 0.4 m/s stream
     subs = [ros_node.create_subscription(t, name, lambda m, k=k: got[k].append(m), qos)
             for k, t, name in topics]
     try:
@@ -67,11 +69,14 @@ def test_bipgait_sim_tracks_the_stream(bipgait_node, call_get_gait, ros_node, si
             assert proc.poll() is None, log_path.read_text()
             assert time.monotonic() < deadline, "bipgait_sim did not subscribe within 60 s"
             rclpy.spin_once(ros_node, timeout_sec=0.1)
-        response = call_get_gait(0.4, timeout=SOLVE_TIMEOUT)  # served -> streamed
-        assert response.success, response.message
-        end = time.monotonic() + LISTEN_S
-        while time.monotonic() < end:
-            rclpy.spin_once(ros_node, timeout_sec=0.02)
+        # served -> streamed; then another gait: the stream switches on its tick grid
+        for speed, seconds in ((0.4, LISTEN_S), (0.5, SWITCH_LISTEN_S)):
+            response = call_get_gait(speed, timeout=SOLVE_TIMEOUT)
+            assert response.success, response.message
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                rclpy.spin_once(ros_node, timeout_sec=0.02)
+            first_od = first_od if speed != 0.4 else len(got["od"])
     finally:
         for s in subs:
             ros_node.destroy_subscription(s)
@@ -92,7 +97,7 @@ def test_bipgait_sim_tracks_the_stream(bipgait_node, call_get_gait, ros_node, si
                                       f"reference stream {gaps:.3f} s", log_path.read_text())
     assert list(sim[0].name) == list(ref[_stamp(sim[0])].name)
     # it walks: the simulated base stays up and advances with the reference
-    od = [m for m in got["od"] if _stamp(m) in ref_od][40:]
+    od = [m for m in got["od"][:first_od] if _stamp(m) in ref_od][40:]
     z = np.array([[m.pose.pose.position.z, ref_od[_stamp(m)].pose.pose.position.z] for m in od])
     assert np.abs(z[:, 0] - z[:, 1]).max() < 0.1
     x = np.array([m.pose.pose.position.x for m in od])
@@ -101,4 +106,7 @@ def test_bipgait_sim_tracks_the_stream(bipgait_node, call_get_gait, ros_node, si
     fz = np.array([m.wrench.force.z for m in got["l"]]).mean() + np.array(
         [m.wrench.force.z for m in got["r"]]).mean()
     assert fz == pytest.approx(robot.weight, rel=0.15)
-    assert "Traceback" not in log_path.read_text()
+    log = log_path.read_text()
+    assert "Traceback" not in log
+    assert "(restart 2)" in log, log  # the switch to 0.5 m/s restarted the robot on it
+    assert "fell" not in log, log
