@@ -8,7 +8,7 @@ end), and the accuracy of the criterion's quadrature. A solution whose worst vio
 of any family exceeds its tolerance is reported as failed, never as optimal. Families
 the NLP imposes with a back-off (GaitOptions.contact_backoff: unilaterality, friction,
 normal force; clearance_backoff: the swing clearance profile) are judged at zero
-tolerance: any violation at all on the grid fails the solution.
+tolerance (to rounding: 1e-9 N, 1e-12 m): any violation on the grid fails the solution.
 """
 from __future__ import annotations
 
@@ -41,8 +41,10 @@ TOLERANCES = {
     "quadrature": (1e-3, "relative change of J on doubling the Gauss points"),
 }
 
-BACKED_OFF_TOLERANCE = (0.0, "N (zero: the NLP imposes these with GaitOptions.contact_backoff to spare)")
-BACKED_OFF_CLEARANCE_TOLERANCE = (0.0, "m (zero: the NLP imposes the profile with GaitOptions.clearance_backoff to spare)")
+# Zero to rounding: a margin that is exactly zero where a foot touches the ground inside
+# the clearance windows evaluates to -1e-16 m (seen at 0.2 m/s), which is no violation.
+BACKED_OFF_TOLERANCE = (1e-9, "N (zero to rounding: the NLP imposes these with GaitOptions.contact_backoff to spare)")
+BACKED_OFF_CLEARANCE_TOLERANCE = (1e-12, "m (zero to rounding: the NLP imposes the profile with GaitOptions.clearance_backoff to spare)")
 
 PENALTY_CLOSURE_TOLERANCE = (1e-3, "m (the penalty of eqs. 17-18 cannot close the loop exactly)")
 
@@ -159,8 +161,7 @@ def sample_step(nlp: GaitNLP, z, p, rate_hz: float = 1000.0):
         tolerances["swing_clearance"] = BACKED_OFF_CLEARANCE_TOLERANCE
     failures = [f"{k}: {v:.3g} > {tolerances[k][0]:.3g} {tolerances[k][1]}"
                 for k, v in violations.items() if v > tolerances[k][0]]
-    # a family judged at zero tolerance counts as a whole tolerance once violated at all
-    fractions = {k: v / tolerances[k][0] if tolerances[k][0] > 0 else float(v > 0) for k, v in violations.items()}
+    fractions = {k: v / tolerances[k][0] for k, v in violations.items()}
     worst = max(fractions, key=fractions.get)
     verification = Verification(violations, passed=not failures, failures=failures,
                                 worst_fraction=float(fractions[worst]), worst_family=worst)
