@@ -50,14 +50,19 @@ def solve_and_verify(
 ) -> GaitResult:
     """A verified optimum at ``speed``, or :class:`GaitFailure` saying why not.
 
-    Without ``warm_start``, a seed table (``seeds.py``) that spans ``speed`` gives one.
+    A seed table (``seeds.py``) that spans ``speed`` gives the warm start unless
+    ``warm_start`` is nearer: a cached neighbour 0.1 m/s away loses to the table's optimum
+    at the speed itself (with the gait-quality defaults the 0.4 -> 0.5 m/s warm start
+    falls back to a long cold solve, the table's 0.5 m/s optimum takes 0-1 iterations).
 
     A warm start that fails (no optimum, or one that fails verification) is retried once
     from the cold guess (unless ``retry_cold`` is false, as for timing warm starts): a
     neighbour's optimum is a convenience, never a reason to fail.
     """
-    if warm_start is None and seeds is not None and seeds.covers(speed):
-        warm_start = seeds.warm_start(solver.options, speed)
+    if seeds is not None and seeds.covers(speed):
+        seeded = seeds.warm_start(solver.options, speed)
+        if warm_start is None or abs(seeded.speed - speed) <= abs(warm_start.speed - speed):
+            warm_start = seeded
     if warm_start is not None and not retry_cold:
         return _solve_once(solver, speed, warm_start, shape, on_progress, cancel)
     if warm_start is not None:

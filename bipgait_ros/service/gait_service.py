@@ -505,6 +505,9 @@ class GaitService:
 
     def _store_solved(self, flight: _Flight, result) -> GaitAnswer:
         key = flight.key
+        start = result.solution.initial_guess
+        if start.startswith("seed table"):  # the table was nearer than the cached neighbour
+            flight.warm_from = None
         entry = self._make_entry(key, result.solution, result.cycle, warm_from=flight.warm_from)
         notes = []
         if not self.cache_dir_error:
@@ -524,7 +527,6 @@ class GaitService:
         settings = self.settings
         self._ensure_bag(entry, settings)
         rep = result.solution.report
-        start = result.solution.initial_guess
         how = (f"warm-started from {fmt_speed(flight.warm_from)} m/s" if flight.warm_from is not None
                else f"warm-started from the {start}" if start.startswith("seed table") else "cold start")
         msg = (f"solved {fmt_speed(key.speed)} m/s ({how}): {rep.name.upper()} {rep.status}, "
