@@ -123,3 +123,27 @@ def wait_for_new_node(proc, clients, name: str, known: set, timeout: float = 60.
 def root_conftest(config):
     """test/conftest.py as loaded by pytest (``import conftest`` would be ambiguous)."""
     return config.pluginmanager.get_plugin(str(Path(__file__).resolve().parents[1] / "conftest.py"))
+
+
+def assert_one_stream_at(clients, name: str, rate_hz: float, seconds: float = 3.0):
+    """~/joint_states of node ``name`` is one stream at ``rate_hz``: its stamps strictly
+    increase on a grid of 1 / rate (published rate within 10 %: a skipped late sample
+    leaves a gap), and messages arrive at between half and 1.5 times that rate (a second,
+    interleaved stream doubles it; the wall-clock rate over a few seconds is looser than
+    the stamps': 222 Hz and 127 Hz were received from one 200 Hz stream on a machine
+    delivering in bursts). Returns the stamps, ns."""
+    import numpy as np
+    import pytest
+    from sensor_msgs.msg import JointState
+
+    got = clients.collect(JointState, f"/{name}/joint_states", seconds)
+    assert len(got) > 20, f"nothing streamed on /{name}/joint_states"
+    stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in got],
+                      dtype=np.int64)
+    assert np.all(np.diff(stamps) > 0), "stamps went back: more than one stream"
+    published = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) * 1e-9)
+    assert published == pytest.approx(rate_hz, rel=0.1), f"stamps at {published:.0f} Hz"
+    arrivals = np.array([t for t, _ in got])[len(got) // 4:]
+    received = (len(arrivals) - 1) / (arrivals[-1] - arrivals[0])
+    assert 0.5 * rate_hz < received < 1.5 * rate_hz, f"{received:.0f} Hz received at {rate_hz:g} Hz"
+    return stamps

@@ -8,10 +8,9 @@ import math
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
-from faultlib import wait_all
+from faultlib import assert_one_stream_at, wait_all
 
 NAME = "bipgait_garbage"
 HUGE = 1e308
@@ -46,7 +45,6 @@ BAD_PARAMETERS = [
 
 def test_bad_parameters_are_refused_and_the_node_keeps_serving(fault_node, clients):
     from rcl_interfaces.srv import SetParameters
-    from sensor_msgs.msg import JointState
 
     proc = fault_node(NAME)
     assert clients.get_gait(f"/{NAME}/get_gait", 0.4).success  # streaming 0.4 m/s
@@ -62,9 +60,7 @@ def test_bad_parameters_are_refused_and_the_node_keeps_serving(fault_node, clien
     r = clients.get_gait(f"/{NAME}/get_gait", 0.5)
     assert r.success and r.from_cache and "valid speeds are 0.1 to 2.0" in clients.get_gait(
         f"/{NAME}/get_gait", math.nan).message  # the range is unchanged
-    got = clients.collect(JointState, f"/{NAME}/joint_states", 3.0)
-    arrivals = np.array([t for t, _ in got])[len(got) // 4:]
-    assert (len(arrivals) - 1) / (arrivals[-1] - arrivals[0]) == pytest.approx(200.0, rel=0.1)
+    assert_one_stream_at(clients, NAME, 200.0)
     assert proc.popen.poll() is None
 
 

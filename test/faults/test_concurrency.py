@@ -8,25 +8,10 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-import pytest
-
-from faultlib import SEED_SPEEDS, wait_all, wait_for_log
+from faultlib import SEED_SPEEDS, assert_one_stream_at, wait_all, wait_for_log
 
 VALID = "valid speeds are 0.1 to 2.0 m/s"
 INVALID = [math.nan, math.inf, -math.inf, -0.5, 0.0, 1e308, -1e308, 5e-324, 2.5, 0.05]
-
-
-def stream_rate(clients, name: str, seconds: float = 3.0):
-    """(rate received, stamps in ns) of ~/joint_states over ``seconds``."""
-    from sensor_msgs.msg import JointState
-
-    got = clients.collect(JointState, f"/{name}/joint_states", seconds)
-    assert len(got) > 20, f"nothing streamed on /{name}/joint_states"
-    arrivals = np.array([t for t, _ in got])[len(got) // 4:]
-    stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in got],
-                      dtype=np.int64)
-    return (len(arrivals) - 1) / (arrivals[-1] - arrivals[0]), stamps
 
 
 def send(client, speeds):
@@ -49,9 +34,7 @@ def test_a_burst_from_one_client_is_answered_in_full(fault_node, clients):
             assert r.success and r.from_cache, (v, r.message)
         else:
             assert not r.success and VALID in r.message, (v, r.message)
-    rate, stamps = stream_rate(clients, "bipgait_burst")
-    assert rate == pytest.approx(200.0, rel=0.1), f"{rate:.0f} Hz: more than one stream"
-    assert np.all(np.diff(stamps) > 0)
+    assert_one_stream_at(clients, "bipgait_burst", 200.0)
     assert proc.popen.poll() is None
 
 
@@ -84,9 +67,7 @@ def test_fifty_clients_five_requests_each(fault_node, clients):
         assert log.count(f"solving {v:.3f} m/s") == 1, f"{v} solved {log.count(f'solving {v:.3f} m/s')} times"
         assert len(by_speed[v]) == 1  # every client of a speed got the same gait
     assert "busy" not in log
-    rate, stamps = stream_rate(clients, "bipgait_fifty")
-    assert rate == pytest.approx(200.0, rel=0.1), f"{rate:.0f} Hz after the load"
-    assert np.all(np.diff(stamps) > 0)
+    assert_one_stream_at(clients, "bipgait_fifty", 200.0)
     for c in cl:
         clients.node.destroy_client(c)
     assert proc.popen.poll() is None
