@@ -141,8 +141,9 @@ def assert_one_stream_at(clients, name: str, rate_hz: float, seconds: float = 3.
     stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in got],
                       dtype=np.int64)
     assert np.all(np.diff(stamps) > 0), "stamps went back: more than one stream"
-    published = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) * 1e-9)
-    assert published == pytest.approx(rate_hz, rel=0.1), f"stamps at {published:.0f} Hz"
+    ticks = np.diff(stamps) * 1e-9 * rate_hz  # in stream periods: 1, or k after k-1 skipped
+    assert np.all(np.abs(ticks - np.round(ticks)) < 0.01), "stamps off the 1 / rate grid"
+    assert np.median(ticks) == pytest.approx(1.0, abs=0.01), f"stamps {np.median(ticks):.2f} periods apart"
     arrivals = np.array([t for t, _ in got])[len(got) // 4:]
     received = (len(arrivals) - 1) / (arrivals[-1] - arrivals[0])
     assert 0.5 * rate_hz < received < 1.5 * rate_hz, f"{received:.0f} Hz received at {rate_hz:g} Hz"
