@@ -1,12 +1,25 @@
-"""Cold and warm solve times of IPOPT and SLSQP on the same NLP (issue 6's benchmark).
+"""Solve times of IPOPT and SLSQP on the same NLP: cold, warm, from the seed table, and
+the transition step (issues 6 and 12).
 
 Not a test. Every measurement runs in a fresh process (so no run benefits from another's
-caches); the driver reports the median over the repeats, model set-up separately.
-A warm run first solves (untimed, with IPOPT for both solvers, so that both start from
-the same point) the speed 0.1 m/s away, then times the solve at the target speed started
-from it. A run that exceeds --timeout is recorded as not finished within it.
+caches); the driver reports the median over the repeats, model set-up separately, with
+the iterations and the time per iteration split into evaluation (f, g and their
+derivatives, as IPOPT's statistics count them) and the rest (the linear algebra).
+Modes:
+  cold        from the cold guess of guess.py (today's start for an unknown robot file);
+  warm        first solves (untimed, with IPOPT for both solvers, so that both start from
+              the same point; from the seed table, which holds it) the speed 0.1 m/s away,
+              then times the solve started from it;
+  seed        the first gait of a process for the packaged robot: warm from the packaged
+              seed table (gait/seeds.py; at an atlas speed its own entry, between two the
+              blend of the neighbours);
+  transition  the transition step from the gait 0.1 m/s away to this speed's (both cycles
+              from the seed table, untimed), from the bounded step's own guess (steps.py).
+0.1 m/s away is the faster neighbour below 0.8 m/s (0.5 -> 0.4) and the slower above
+(1.2 -> 1.3). A run that exceeds --timeout is recorded as not finished within it.
 
     .venv/bin/python benchmarks/bench_solver.py --repeats 5 --out benchmarks/results/solver.json
+    .venv/bin/python benchmarks/bench_solver.py --solvers ipopt --speeds 0.45,1.25 --modes cold,seed
 """
 from __future__ import annotations
 
@@ -20,12 +33,18 @@ import subprocess
 import sys
 import time
 
-WARM_FROM = {0.4: 0.5, 1.3: 1.2}
+MODES = ("cold", "warm", "seed", "transition")
+
+
+def neighbour(speed: float) -> float:
+    """The speed 0.1 m/s away that warm starts and transitions come from."""
+    return round(speed + 0.1 if speed < 0.8 else speed - 0.1, 6)
 
 
 def one_run(solver_name: str, speed: float, mode: str) -> dict:
     from bipgait_ros.gait.nlp import GaitOptions
     from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
+    from bipgait_ros.gait.seeds import find_seed_table
     from bipgait_ros.gait.slsqp import SlsqpSolver
     from bipgait_ros.gait.solve import GaitSolver
     from bipgait_ros.model.robot import load_robot
@@ -35,19 +54,53 @@ def one_run(solver_name: str, speed: float, mode: str) -> dict:
     started = time.perf_counter()
     solver = (SlsqpSolver if solver_name == "slsqp" else GaitSolver)(robot, GaitOptions())
     setup = time.perf_counter() - started
-    warm = None
-    if mode == "warm":
-        source = solver if solver_name == "ipopt" else GaitSolver(robot, GaitOptions())
-        warm = solve_and_verify(source, WARM_FROM[speed]).solution
+    ipopt = solver if solver_name == "ipopt" else GaitSolver(robot, GaitOptions())
+    seeds = None
+    if mode in ("seed", "warm", "transition"):
+        seeds, note = find_seed_table(robot.source_sha256, ipopt.options, ipopt.nlp)
+        if seeds is None:
+            return {"setup_s": setup, "failure": note}
+    if mode == "transition":
+        from bipgait_ros.gait.nlp import BOUNDED_STEP
+        from bipgait_ros.gait.steps import StepSolvers, solve_transition
+
+        solvers = StepSolvers(robot, ipopt.options, cycle=ipopt)
+        a, b = (solve_and_verify(ipopt, v, seeds=seeds) for v in (neighbour(speed), speed))
+        solvers.get(BOUNDED_STEP)  # its set-up is not the solve's
+        started = time.perf_counter()
+        try:
+            step = solve_transition(solvers, a, b)
+            rep, verified, j = step.solution.report, True, step.figures.get("J")
+        except GaitFailure as exc:
+            if exc.solution is None:
+                return {"setup_s": setup, "failure": str(exc)}
+            rep, verified, j = exc.solution.report, False, None
+        return _row(setup, rep, verified, j, time.perf_counter() - started)
+    warm = solve_and_verify(ipopt, neighbour(speed), seeds=seeds).solution if mode == "warm" else None
+    started = time.perf_counter()
     try:  # a failed warm start is reported as such, not retried cold
-        result = solve_and_verify(solver, speed, warm_start=warm, retry_cold=False)
+        result = solve_and_verify(solver, speed, warm_start=warm, retry_cold=False,
+                                  seeds=seeds if mode == "seed" else None)
         rep, verified, j = result.solution.report, True, result.cycle.figures["J"]
     except GaitFailure as exc:
         if exc.solution is None:
             return {"setup_s": setup, "failure": str(exc)}
         rep, verified, j = exc.solution.report, False, None
-    return {"setup_s": setup, "solve_s": rep.solve_time_s, "iterations": rep.iterations,
-            "status": rep.status, "verified": verified, "J": j}
+    return _row(setup, rep, verified, j, time.perf_counter() - started)
+
+
+def _row(setup: float, rep, verified: bool, j, total: float) -> dict:
+    """``total``: the solve with its start (seed look-up, lifting) and the 1 kHz verification."""
+    return {"setup_s": setup, "solve_s": rep.solve_time_s, "total_s": total, "iterations": rep.iterations,
+            "evaluation_s": rep.evaluation_time_s, "status": rep.status, "verified": verified, "J": j}
+
+
+def _per_iteration_ms(run: dict) -> tuple[float | None, float | None]:
+    """(evaluation, linear algebra and the rest) per iteration of one run, ms."""
+    if run.get("evaluation_s") is None or not run["iterations"]:
+        return None, None
+    n = run["iterations"]
+    return 1e3 * run["evaluation_s"] / n, 1e3 * (run["solve_s"] - run["evaluation_s"]) / n
 
 
 def main() -> int:
@@ -55,7 +108,7 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--solvers", default="ipopt,slsqp")
     ap.add_argument("--speeds", default="0.4,1.3")
-    ap.add_argument("--modes", default="cold,warm")
+    ap.add_argument("--modes", default="cold,warm,seed,transition", help=f"some of {','.join(MODES)}")
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per run (default 1800)")
     ap.add_argument("--out", help="write the results as JSON here")
     ap.add_argument("--one", nargs=3, metavar=("SOLVER", "SPEED", "MODE"), help=argparse.SUPPRESS)
@@ -64,6 +117,7 @@ def main() -> int:
         print(json.dumps(one_run(args.one[0], float(args.one[1]), args.one[2])))
         return 0
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    load_start = os.getloadavg()[0]
     results = []
     for solver_name in args.solvers.split(","):
         for speed in (float(v) for v in args.speeds.split(",")):
@@ -81,15 +135,27 @@ def main() -> int:
                 ok = [r for r in runs if "solve_s" in r]
                 row = {"solver": solver_name, "speed": speed, "mode": mode, "runs": runs}
                 if ok:
-                    row.update({k: statistics.median(r[k] for r in ok) for k in ("setup_s", "solve_s", "iterations")})
+                    row.update({k: statistics.median(r[k] for r in ok)
+                                for k in ("setup_s", "solve_s", "total_s", "iterations")})
+                    row["solve_range_s"] = [min(r["solve_s"] for r in ok), max(r["solve_s"] for r in ok)]
+                    split = [_per_iteration_ms(r) for r in ok if _per_iteration_ms(r)[0] is not None]
+                    if split:
+                        row["evaluation_ms_per_iteration"] = statistics.median(e for e, _ in split)
+                        row["rest_ms_per_iteration"] = statistics.median(r for _, r in split)
                     row["verified"] = sum(r["verified"] for r in ok)
+                    row["J"] = sorted({r["J"] for r in ok if r["J"] is not None})
                 results.append(row)
-                print(f"{solver_name:6s} {speed:4.1f} m/s {mode:4s}: "
-                      + (f"setup {row['setup_s']:6.2f} s  solve {row['solve_s']:7.2f} s  "
-                         f"{row['iterations']:6.0f} it  verified {row['verified']}/{len(runs)}"
-                         if ok else "no run succeeded"), flush=True)
+                per_it = (f"  eval {row['evaluation_ms_per_iteration']:5.1f} + rest "
+                          f"{row['rest_ms_per_iteration']:5.1f} ms/it" if "evaluation_ms_per_iteration" in row else "")
+                print(f"{solver_name:6s} {speed:4.2f} m/s {mode:10s}: "
+                      + (f"setup {row['setup_s']:6.2f} s  solve {row['solve_s']:7.3f} s "
+                         f"(with verification {row['total_s']:6.3f})  "
+                         f"{row['iterations']:6.0f} it{per_it}  verified {row['verified']}/{len(runs)}"
+                         f"  J {row['J']}" if ok else "no run succeeded: "
+                         + str(runs[0].get("failure", ""))[-300:]), flush=True)
     meta = {"date": datetime.date.today().isoformat(), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
-            "python": platform.python_version(), "repeats": args.repeats}
+            "python": platform.python_version(), "repeats": args.repeats,
+            "load_average_1min": {"start": load_start, "end": os.getloadavg()[0]}}
     if args.out:
         os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
         with open(args.out, "w") as f:

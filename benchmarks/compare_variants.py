@@ -1,4 +1,5 @@
-"""Side-by-side table: the paper's figures, ours with the defaults, ours with each variant.
+"""Side-by-side table: the paper's figures, ours with the paper's formulation and each
+variant, each gait-quality constraint alone and all of them (the defaults).
 
 Runs ``bipgait solve`` for every (speed, variant) into OUT/<variant>_v<speed>/ (two at a
 time, one per core) and prints a Markdown table built from the gait.json files. The
@@ -23,11 +24,20 @@ PAPER = {  # Saidouni & Bessonnet 2003, section 6 (as quoted by MODEL.md)
     1.3: {"step_time": 0.442, "ds_share": 0.119, "step_length": 0.575, "energy_per_step": 340.0,
           "mean_power": 769.0, "energy_per_meter": 591.0, "peak_normal_force_ratio": 2.6},
 }
+PAPER_FLAGS = ["--formulation", "paper"]
 VARIANTS = {
-    "default": [],
-    "penalty_closure": ["--closure", "penalty"],
-    "torque_optimal_split": ["--force-split", "torque_optimal"],
-    "slsqp": ["--solver", "slsqp"],
+    # the paper's formulation (section 4 constraints) and its variants
+    "paper_formulation": PAPER_FLAGS,
+    "penalty_closure": [*PAPER_FLAGS, "--closure", "penalty"],
+    "torque_optimal_split": [*PAPER_FLAGS, "--force-split", "torque_optimal"],
+    "slsqp": [*PAPER_FLAGS, "--solver", "slsqp"],
+    # the gait-quality constraints (docs/MODEL.md): each alone on the paper's formulation
+    # at its default value, then all of them (the defaults)
+    "paper+clearance": [*PAPER_FLAGS, "--swing-clearance", "profile", "--clearance-backoff", "0.003"],
+    "paper+backoff": [*PAPER_FLAGS, "--contact-backoff", "5"],
+    "paper+min_double_support": [*PAPER_FLAGS, "--min-double-support", "0.05"],
+    "paper+max_normal_force": [*PAPER_FLAGS, "--max-normal-force", "2.0", "--contact-backoff", "5"],
+    "defaults": [],
 }
 COLUMNS = ("step_length", "step_time", "ds_share", "J", "energy_per_step", "mean_power",
            "energy_per_meter", "peak_normal_force_ratio")

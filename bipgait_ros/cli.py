@@ -26,6 +26,23 @@ REJECTED_FILE = "rejected_gait.json"
 EXIT_FOR_FAILURE = {"out_of_range": 2, "infeasible": 4, "solver_failure": 5, "verification_failed": 6}
 
 
+def add_robot_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robot", help="robot file (default: the packaged config/bip.yaml)")
+
+
+def load_robot_arg(args: argparse.Namespace, command: str):
+    """The robot of ``--robot`` (default the packaged config/bip.yaml), or None after
+    saying on stderr why it cannot be loaded."""
+    from bipgait_ros.model.robot import RobotConfigError, load_robot
+    from bipgait_ros.service.settings import packaged_robot_file
+
+    try:
+        return load_robot(args.robot or packaged_robot_file())
+    except (OSError, RobotConfigError) as exc:
+        print(f"bipgait {command}: cannot load the robot file: {exc}", file=sys.stderr)
+        return None
+
+
 # --- bipgait request ---------------------------------------------------------------
 def add_request_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
@@ -68,7 +85,48 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"spline knots in double support (default {defaults.knots_ds})")
     p.add_argument("--knots-ss", type=int, default=defaults.knots_ss,
                    help=f"spline knots in single support (default {defaults.knots_ss})")
-    p.add_argument("--robot", help="robot file (default: the packaged config/bip.yaml)")
+    add_robot_argument(p)
+    add_quality_arguments(p)
+
+
+QUALITY_FLAGS = (
+    # (GaitOptions field, type, help)
+    ("swing_clearance", str, "swing-foot constraint: 'profile' (heel and toe above --clearance-height "
+     "outside the lift-off/touch-down windows) or 'obstacle' (the paper's arc, eq. 35)"),
+    ("clearance_height", float, "m, the swing heel's and toe's clearance ('profile')"),
+    ("clearance_window", float, "share of T_SS at lift-off and at touch-down where the clearance "
+     "ramps from and to 0 ('profile')"),
+    ("clearance_backoff", float, "m the NLP adds to the clearance so that the 1 kHz check shows "
+     "none below it ('profile'; 0: none, checked within 0.5 mm)"),
+    ("contact_backoff", float, "N spared in unilaterality, friction and the normal-force bound, "
+     "so that the 1 kHz check shows no violation (0: none, checked within 2 N)"),
+    ("min_double_support", float, "s, the shortest double support"),
+    ("max_normal_force", float, "bound on the total normal ground force, in weights (0: none)"),
+)
+
+
+def add_quality_arguments(p: argparse.ArgumentParser) -> None:
+    """--formulation and one flag per gait-quality field of GaitOptions (docs/MODEL.md)."""
+    from bipgait_ros.gait.nlp import CLEARANCES, PAPER_FORMULATION, GaitOptions
+
+    defaults = GaitOptions()
+    p.add_argument("--formulation", choices=("quality", "paper"), default="quality",
+                   help="quality (default): the gait-quality constraints below at their defaults; "
+                   "paper: the paper's section 4 (" + ", ".join(f"{k}={v}" for k, v in PAPER_FORMULATION.items())
+                   + "); the flags below override either")
+    for name, kind, text in QUALITY_FLAGS:
+        extra = {"choices": CLEARANCES} if name == "swing_clearance" else {}
+        p.add_argument("--" + name.replace("_", "-"), type=kind, default=None, **extra,
+                       help=f"{text} (default {getattr(defaults, name)}, paper {PAPER_FORMULATION.get(name, '-')})")
+
+
+def gait_options_from(args: argparse.Namespace, **fields):
+    """The GaitOptions the command line names; ValueError says what is out of range."""
+    from bipgait_ros.gait.nlp import PAPER_FORMULATION, GaitOptions
+
+    chosen = dict(PAPER_FORMULATION) if args.formulation == "paper" else {}
+    chosen.update({name: getattr(args, name) for name, _, _ in QUALITY_FLAGS if getattr(args, name) is not None})
+    return GaitOptions(knots_ds=args.knots_ds, knots_ss=args.knots_ss, **chosen, **fields)
 
 
 def add_solve_parser(subparsers) -> argparse.ArgumentParser:
@@ -80,13 +138,17 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
         help="compute the optimal periodic step at a speed and write it to a directory",
         description="Solve the paper's parametric optimisation at one speed (cold start, "
         "or warm from an earlier output directory), verify it on a 1 kHz grid and write "
-        "gait.json, samples.csv and solution.json into --out. Exit 0 on a verified "
+        "gait.json, samples.csv, solution.json, the plots and animation.gif into --out. Exit 0 on a verified "
         "optimum; otherwise a message naming the reason and a non-zero exit "
         "(2 out of range, 4 infeasible, 5 solver failure, 6 verification failed).")
     p.add_argument("--speed", type=float, required=True, help="walking speed V, m/s")
     p.add_argument("--out", required=True, help="output directory (created if needed)")
     add_model_arguments(p)
     p.add_argument("--warm-start", metavar="DIR0", help="an earlier output directory to start from")
+    p.add_argument("--seeds", metavar="DIR", help="where to look for a seed table of this robot file and "
+                   "these options (default: the package's data/seeds); one that spans the speed gives "
+                   "the start when there is no --warm-start")
+    p.add_argument("--no-seeds", action="store_true", help="start from the cold guess, not the seed table")
     p.add_argument("--max-iter", type=int, default=3000, help="IPOPT iteration limit (default 3000)")
     p.add_argument("--min-speed", type=float, default=defaults.min_speed,
                    help=f"lowest accepted speed (default {defaults.min_speed})")
@@ -110,14 +172,16 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
 def run_solve(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from bipgait_ros.export.animation import write_gait_animation
     from bipgait_ros.export.files import (SolutionFileError, read_solution, write_gait_json,
                                           write_samples_csv, write_solution)
     from bipgait_ros.export.plots import write_plots
-    from bipgait_ros.gait.nlp import GaitOptions
     from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
+    from bipgait_ros.gait.seeds import find_seed_table
     from bipgait_ros.gait.slsqp import SlsqpSolver
     from bipgait_ros.gait.solve import GaitSolver
     from bipgait_ros.model.robot import RobotConfigError, load_robot
+    from bipgait_ros.progress import TerminalProgress
     from bipgait_ros.service.requests import InvalidRequest, check_speed
     from bipgait_ros.service.settings import packaged_robot_file
 
@@ -147,8 +211,11 @@ def run_solve(args: argparse.Namespace) -> int:
     except (OSError, RobotConfigError) as exc:
         print(f"bipgait solve: cannot load the robot file: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    options = GaitOptions(knots_ds=args.knots_ds, knots_ss=args.knots_ss, max_iter=args.max_iter,
-                          closure=args.closure, force_split=args.force_split)
+    try:
+        options = gait_options_from(args, max_iter=args.max_iter, closure=args.closure,
+                                    force_split=args.force_split)
+    except ValueError as exc:
+        return fail("out_of_range", str(exc))
     warm = None
     if args.warm_start:
         try:
@@ -160,18 +227,32 @@ def run_solve(args: argparse.Namespace) -> int:
         from bipgait_ros.gait.multistart import guess_grid, multistart, spread
 
         robot_file = args.robot or packaged_robot_file()
-        print(f"multi-start at {speed} m/s over {len(guess_grid())} cold guesses", file=sys.stderr)
-        result, rows = multistart(robot_file, options, speed, guess_grid())
+        grid = guess_grid()
+        print(f"multi-start at {speed} m/s over {len(grid)} cold guesses", file=sys.stderr)
+        with TerminalProgress() as progress:
+            progress.set_task(f"multi-start at {speed} m/s", done=0, total=len(grid), unit="starts")
+            result, rows = multistart(
+                robot_file, options, speed, grid,
+                on_row=lambda row: progress.finished_one(f"start {row['guess']}: " + (
+                    f"J = {row['J']:.4g}" if row["verified"] else "no verified optimum")),
+                on_progress=lambda k, p: progress.solver(p, task=f"start {k + 1}"))
         if result is None:
             return fail("solver_failure", "no start of the multi-start gave a verified optimum: "
                         + "; ".join(r["failure"] for r in rows))
         result.solution.notes["multistart"] = {"spread": spread(rows), "starts": rows}
     else:
         solver = (SlsqpSolver if args.solver == "slsqp" else GaitSolver)(robot, options)
-        print(f"model set-up {solver.setup_time_s:.2f} s; solving {speed} m/s "
-              f"({'warm from ' + args.warm_start if warm else 'cold start'})", file=sys.stderr)
+        seeds, start = None, "warm from " + args.warm_start if warm else "cold start"
+        if warm is None and not args.no_seeds:
+            seeds, note = find_seed_table(robot.source_sha256, options, solver.nlp, args.seeds)
+            start = (f"cold start; {note}" if seeds is None else f"warm from the {note}" if seeds.covers(speed)
+                     else f"cold start; the speed is outside the {note}")
+        print(f"model set-up {solver.setup_time_s:.2f} s; solving {speed} m/s ({start})", file=sys.stderr)
         try:
-            result = solve_and_verify(solver, speed, warm_start=warm)
+            with TerminalProgress() as progress:
+                progress.set_task(f"{args.solver.upper()} at {speed} m/s")
+                result = solve_and_verify(solver, speed, warm_start=warm, seeds=seeds,
+                                          on_progress=progress.solver)
         except GaitFailure as exc:
             if exc.cycle is not None:  # solved but not verified: keep the evidence, apart
                 write_gait_json(out / REJECTED_FILE, exc.cycle, exc.solution)
@@ -181,6 +262,7 @@ def run_solve(args: argparse.Namespace) -> int:
         write_gait_json(out / "gait.json", result.cycle, result.solution)
         write_samples_csv(out / "samples.csv", result.cycle)
         write_plots(result.cycle, out)
+        write_gait_animation(result.cycle, out)
     except OSError as exc:
         print(f"bipgait solve: cannot write into {out}: {exc.strerror or exc}"
               f"{' (' + exc.filename + ')' if exc.filename else ''}", file=sys.stderr)
@@ -200,13 +282,20 @@ def add_atlas_parser(subparsers) -> argparse.ArgumentParser:
         description="Solve every speed of the sweep (cold at --start-speed, then outward with "
         "warm starts from the neighbour), write atlas.json (one row per speed) and atlas.png "
         "(step length, step time, DS share, energy per metre, peak torques against speed).")
-    p.add_argument("--speeds", required=True, help="START:STOP:STEP (inclusive) or a comma list, m/s")
+    add_sweep_arguments(p)
+    p.set_defaults(handler=run_atlas)
+    return p
+
+
+def add_sweep_arguments(p: argparse.ArgumentParser, speeds: str | None = None) -> None:
+    """--speeds (required unless a default is given), --out, --start-speed and the model's."""
+    p.add_argument("--speeds", required=speeds is None, default=speeds,
+                   help="START:STOP:STEP (inclusive) or a comma list, m/s"
+                   + (f" (default {speeds})" if speeds else ""))
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--start-speed", type=float, default=0.8,
                    help="where the sweep starts cold (default 0.8 m/s, the nearest listed speed)")
     add_model_arguments(p)
-    p.set_defaults(handler=run_atlas)
-    return p
 
 
 def run_atlas(args: argparse.Namespace) -> int:
@@ -215,9 +304,9 @@ def run_atlas(args: argparse.Namespace) -> int:
 
     from bipgait_ros.export.plots import write_atlas_plot
     from bipgait_ros.gait.atlas import parse_speeds, sweep
-    from bipgait_ros.gait.nlp import GaitOptions
     from bipgait_ros.gait.solve import GaitSolver
     from bipgait_ros.model.robot import load_robot
+    from bipgait_ros.progress import TerminalProgress
     from bipgait_ros.service.settings import packaged_robot_file
 
     try:
@@ -229,8 +318,16 @@ def run_atlas(args: argparse.Namespace) -> int:
         print("bipgait atlas: speeds must be positive", file=sys.stderr)
         return EXIT_USAGE
     robot = load_robot(args.robot or packaged_robot_file())
-    solver = GaitSolver(robot, GaitOptions(knots_ds=args.knots_ds, knots_ss=args.knots_ss))
-    atlas = sweep(solver, speeds, args.start_speed, log=lambda m: print(m, file=sys.stderr))
+    try:
+        options = gait_options_from(args)
+    except ValueError as exc:
+        print(f"bipgait atlas: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    solver = GaitSolver(robot, options)
+    with TerminalProgress() as progress:
+        progress.set_task("atlas", done=0, total=len(speeds), unit="speeds")
+        atlas = sweep(solver, speeds, args.start_speed, log=progress.finished_one,
+                      on_progress=lambda v, p: progress.solver(p, task=f"{v:.3f} m/s"))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows = atlas.rows()
@@ -243,6 +340,222 @@ def run_atlas(args: argparse.Namespace) -> int:
     print(f"atlas of {len(speeds)} speeds: verified {sum(r['verified'] for r in rows)}, "
           f"feasible range {feasible}; wrote {out}")
     return EXIT_OK if feasible else EXIT_FAILED
+
+
+# --- bipgait seeds -----------------------------------------------------------------
+def add_seeds_parser(subparsers) -> argparse.ArgumentParser:
+    from bipgait_ros.gait.seeds import SEED_SPEEDS
+
+    p = subparsers.add_parser(
+        "seeds",
+        help="solve the seed table (first gaits start warm from it) and write it into a directory",
+        description="Solve the sweep of speeds as `bipgait atlas` does and write the verified "
+        "optima with their multipliers as seeds_<robot and options digest>.npz into --out. The "
+        "package's table lives in bipgait_ros/data/seeds: regenerate it with `bipgait seeds "
+        "--out bipgait_ros/data/seeds` after changing config/bip.yaml or the default options.")
+    add_sweep_arguments(p, SEED_SPEEDS)
+    p.set_defaults(handler=run_seeds)
+    return p
+
+
+def run_seeds(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from bipgait_ros.gait.atlas import parse_speeds
+    from bipgait_ros.gait.seeds import build_seed_table, table_file_name
+    from bipgait_ros.gait.solve import GaitSolver
+    from bipgait_ros.model.robot import RobotConfigError, load_robot
+    from bipgait_ros.service.settings import packaged_robot_file
+
+    try:
+        speeds = parse_speeds(args.speeds)
+        if len(speeds) < 2 or min(speeds) <= 0:
+            raise ValueError("give two or more positive speeds")
+        robot = load_robot(args.robot or packaged_robot_file())
+        options = gait_options_from(args)
+    except (ValueError, OSError, RobotConfigError) as exc:
+        print(f"bipgait seeds: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    solver = GaitSolver(robot, options)
+    try:
+        table, failures = build_seed_table(solver, speeds, args.start_speed,
+                                           log=lambda m: print(m, file=sys.stderr))
+    except RuntimeError as exc:
+        print(f"bipgait seeds: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    path = table.save(Path(args.out) / table_file_name(robot.source_sha256, solver.options))
+    print(f"seed table of {len(table.speeds)} speeds ({table.speeds[0]:.2f}-{table.speeds[-1]:.2f} m/s)"
+          + (f"; left out: {'; '.join(failures)}" if failures else "") + f"; wrote {path}")
+    return EXIT_OK
+
+
+# --- bipgait sweep -----------------------------------------------------------------
+EXIT_INTERRUPTED = 130
+
+
+def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "sweep",
+        help="design study: every robot variant (--vary) x every speed, on Dask, resumable",
+        description="Solve every combination of the varied robot fields x the speeds: per variant "
+        "an atlas chain (cold at the middle speed, outward warm starts, cold retry, multi-start) "
+        "as one Dask task, on a LocalCluster of this machine's cores or on --scheduler. Writes "
+        "sweep.parquet (one row per variant and speed), per-gait directories as `bipgait solve`, "
+        "each variant's robot.yaml and the plots. Run again with the same arguments to solve only "
+        "what is missing. Exit 0 when every row is settled, 1 if a task failed twice, 2 bad input, "
+        f"{EXIT_INTERRUPTED} interrupted. See docs/SWEEP.md.")
+    p.add_argument("--vary", action="append", required=True, metavar="PATH=START:STOP:STEP",
+                   help="a numeric field of the robot file by dotted path and its values "
+                   "(inclusive range or comma list), e.g. links.trunk.mass=56:86:10; repeat it")
+    p.add_argument("--speeds", required=True, help="START:STOP:STEP (inclusive) or a comma list, m/s")
+    p.add_argument("--out", required=True, help="output directory (the same one resumes a sweep)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a running Dask scheduler (tcp://host:8786); default: a LocalCluster here")
+    p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the cores)")
+    p.add_argument("--start-speed", type=float,
+                   help="where each variant's chain starts cold (default: the middle speed)")
+    p.add_argument("--heatmap-speed", type=float,
+                   help="speed of the energy-per-metre heat map (default: the start speed)")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="solve again the speeds recorded as failed (infeasible, no convergence)")
+    p.add_argument("--no-multistart", action="store_true",
+                   help="no multi-start where the warm and the cold start both fail")
+    p.add_argument("--no-gait-plots", action="store_true",
+                   help="skip the three PNGs of every gait directory (the sweep's plots remain)")
+    add_model_arguments(p)
+    p.set_defaults(handler=run_sweep)
+    return p
+
+
+def run_sweep(args: argparse.Namespace) -> int:
+    from bipgait_ros.service.settings import packaged_robot_file
+    from bipgait_ros.studies.store import SweepMismatch, gait_dir_name
+
+    try:
+        from bipgait_ros.studies.sweep import dashboard_link, dask_client, plan_study, prepare, run_study
+        from bipgait_ros.studies.variants import StudyError
+    except ImportError as exc:
+        print(f"bipgait sweep: needs the sweep extra (dask, distributed, pandas, pyarrow): {exc}; "
+              "run scripts/setup.sh or pip install '.[sweep]'", file=sys.stderr)
+        return EXIT_USAGE
+
+    def usage(message: str) -> int:
+        print(f"bipgait sweep: {message}", file=sys.stderr)
+        return EXIT_USAGE
+
+    if args.workers is not None and args.workers < 1:
+        return usage(f"--workers {args.workers}: give at least 1")
+    if args.workers is not None and args.scheduler:
+        return usage("--workers sizes the LocalCluster; an external --scheduler has its own workers")
+    for name in ("knots_ds", "knots_ss"):
+        if getattr(args, name) < 3:
+            return usage(f"--{name.replace('_', '-')} {getattr(args, name)}: each phase needs at least 3 knots")
+    try:
+        options = gait_options_from(args)
+    except ValueError as exc:
+        return usage(str(exc))
+    try:
+        study = plan_study(args.robot or packaged_robot_file(), args.vary, args.speeds, args.out,
+                           options, args.start_speed,
+                           retry_failed=args.retry_failed, gait_plots=not args.no_gait_plots,
+                           multistart=not args.no_multistart)
+    except StudyError as exc:
+        return usage(str(exc))
+    if args.heatmap_speed is not None and len(study.varies) < 2:
+        return usage("--heatmap-speed: the heat map is drawn over two varied fields; give two --vary")
+    listed = {gait_dir_name(v) for v in study.speeds}
+    for name in ("start_speed", "heatmap_speed"):
+        value = getattr(args, name)
+        if value is not None and gait_dir_name(value) not in listed:
+            return usage(f"--{name.replace('_', '-')} {value}: must be one of the --speeds "
+                         f"({', '.join(f'{v:g}' for v in study.speeds)})")
+    try:
+        if not prepare(study):  # all settled: no cluster to start
+            outcome = run_study(study, None, heatmap_speed=args.heatmap_speed)
+        else:
+            with dask_client(args.scheduler, args.workers) as client:
+                link = dashboard_link(client)
+                print(f"bipgait sweep: Dask dashboard at {link}" if link else
+                      "bipgait sweep: no Dask dashboard (bokeh missing on the scheduler)", file=sys.stderr)
+                outcome = run_study(study, client, heatmap_speed=args.heatmap_speed)
+    except (StudyError, SweepMismatch) as exc:
+        return usage(str(exc))
+    except KeyboardInterrupt:
+        print(f"bipgait sweep: interrupted; every settled speed is kept in {study.out}: run the same "
+              "command again to solve the rest", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    reasons = {}
+    for r in outcome.rows:
+        if not r["verified"]:
+            reasons[r["failure_reason"]] = reasons.get(r["failure_reason"], 0) + 1
+    print(f"sweep of {len(study.variants)} variants x {len(study.speeds)} speeds: {outcome.verified} of "
+          f"{len(outcome.rows)} verified" + "".join(f", {n} {k}" for k, n in sorted(reasons.items()))
+          + f"; solved {outcome.solved} this run in {outcome.wall_time_s:.1f} s; wrote {study.out}")
+    return EXIT_FAILED if outcome.task_failures else EXIT_OK
+
+
+# --- bipgait walk ------------------------------------------------------------------
+def add_walk_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "walk",
+        help="plan a walk from rest through speed commands to rest and write its steps",
+        description="Build a walk from a plan of speed commands (STEP:SPEED, at step index k "
+        "command v m/s; 0 stops; starting from rest): a start step, cycles, transition steps "
+        "(chained through intermediate speeds where needed) and a stop step, each an optimal "
+        "verified step. Writes steps/step_NNN/ (gait.json, samples.csv as bipgait solve), "
+        "walk.json, walk.png and one rosbag2 MCAP bag of the whole walk. Exit 0 when every "
+        "step and junction is verified.")
+    p.add_argument("--plan", required=True, help='e.g. "0:0.4,3:0.8,6:1.3,9:0.4,12:0"')
+    p.add_argument("--out", required=True, help="output directory (created if needed)")
+    add_model_arguments(p)
+    p.add_argument("--max-speed-change", type=float, default=0.2,
+                   help="largest speed change one transition step is asked to make; larger "
+                   "changes are chained (default 0.2 m/s, measured feasible at 0.4 m/s)")
+    p.add_argument("--rate", type=float, default=200.0, help="bag stream rate, Hz (default 200)")
+    p.set_defaults(handler=run_walk)
+    return p
+
+
+def run_walk(args: argparse.Namespace) -> int:
+    from bipgait_ros.export.walk import write_walk
+    from bipgait_ros.gait.pipeline import GaitFailure
+    from bipgait_ros.gait.steps import StepSolvers
+    from bipgait_ros.gait.walk import WalkError, WalkPlanner, parse_plan, plan_walk
+    from bipgait_ros.model.robot import load_robot
+    from bipgait_ros.service.settings import ServiceSettings, packaged_robot_file
+
+    def log(message: str) -> None:
+        print(f"bipgait walk: {message}", file=sys.stderr)
+
+    defaults = ServiceSettings()
+    try:
+        plan = parse_plan(args.plan)
+        planner_speeds = (defaults.min_speed, defaults.max_speed)
+        if not args.max_speed_change > 0:
+            raise ValueError("--max-speed-change must be positive")
+        options = gait_options_from(args)
+    except ValueError as exc:
+        log(str(exc))
+        return EXIT_USAGE
+    robot = load_robot(args.robot or packaged_robot_file())
+    solvers = StepSolvers(robot, options)
+    planner = WalkPlanner(solvers, *planner_speeds, max_speed_change=args.max_speed_change, log=log)
+    try:
+        walk = plan_walk(planner, plan)
+    except ValueError as exc:  # a command out of range, or a step that does not continue the walk
+        log(str(exc))
+        return EXIT_FAILED if isinstance(exc, WalkError) else EXIT_USAGE
+    except GaitFailure as exc:
+        log(f"{exc.reason.replace('_', ' ')}: {exc}")
+        return EXIT_FOR_FAILURE.get(exc.reason, EXIT_FAILED)
+    content = write_walk(walk, args.out, rate_hz=args.rate,
+                         extra={"plan": [{"step": k, "speed": v} for k, v in plan],
+                                "options": solvers.options.as_dict()})
+    check = content["verification"]
+    kinds = " ".join(s.kind[0].upper() for s in walk.steps)
+    log(f"{len(walk.steps)} steps ({kinds}), {walk.duration:.2f} s; "
+        f"{'verified' if check['passed'] else 'NOT verified: ' + '; '.join(check['failures'])}; wrote {args.out}")
+    return EXIT_OK if check["passed"] else EXIT_FOR_FAILURE["verification_failed"]
 
 
 # --- bipgait replay ----------------------------------------------------------------
@@ -321,13 +634,204 @@ def run_bag(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# --- bipgait urdf ------------------------------------------------------------------
+def add_urdf_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "urdf",
+        help="print the robot's URDF, generated from the robot file",
+        description="Print the URDF of the robot (generated from config/bip.yaml or --robot; "
+        "the same as the node's ~/robot_description and share/bipgait_ros/urdf/bip.urdf).")
+    add_robot_argument(p)
+    p.add_argument("--no-root", action="store_true",
+                   help="leave out the odom link and its planar joint (base_link is the root, "
+                   "as robot_state_publisher expects)")
+    p.add_argument("--out", help="write to this file instead of printing")
+    p.set_defaults(handler=run_urdf)
+    return p
+
+
+def run_urdf(args: argparse.Namespace) -> int:
+    from bipgait_ros.export.urdf import urdf_xml, write_urdf
+
+    robot = load_robot_arg(args, "urdf")
+    if robot is None:
+        return EXIT_USAGE
+    if args.out:
+        write_urdf(args.out, robot, include_root=not args.no_root)
+    else:
+        sys.stdout.write(urdf_xml(robot, include_root=not args.no_root))
+    return EXIT_OK
+
+
+# --- bipgait animate ---------------------------------------------------------------
+def add_animate_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "animate",
+        help="make animation.gif from a `bipgait solve` directory or a gait bag",
+        description="Draw the robot walking in real time (stick figure, ground forces at heels "
+        "and toes, the ground and virtual obstacles, time and phase) into a GIF: one gait "
+        "period of a solve directory (default DIR/animation.gif), or every stream sample of a "
+        "rosbag2 gait bag (default <bag>.gif beside the bag).")
+    p.add_argument("source", help="a `bipgait solve` output directory, a bag directory or a .mcap")
+    p.add_argument("--out", help="GIF file to write")
+    p.add_argument("--fps", type=int, default=25, help="frames per second: 10, 20, 25 (default) or 50")
+    add_robot_argument(p)
+    p.add_argument("--dpi", type=int, default=80, help="pixels per inch of the 8-inch-wide picture (default 80)")
+    p.set_defaults(handler=run_animate)
+    return p
+
+
+def run_animate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from bipgait_ros.export.animation import bag_walker, write_animation, write_gait_animation
+    from bipgait_ros.export.files import SolutionFileError, read_result_dir
+
+    robot = load_robot_arg(args, "animate")
+    if robot is None:
+        return EXIT_USAGE
+    source = Path(args.source)
+    try:
+        if (source / "gait.json").is_file():
+            info = write_gait_animation(read_result_dir(source, robot), source, fps=args.fps,
+                                        dpi=args.dpi, path=args.out)
+        else:
+            walker, obstacles, title, duration = bag_walker(source, robot)
+            out = Path(args.out) if args.out else source.parent / (source.stem + ".gif")
+            info = write_animation(out, robot, [walker], fps=args.fps, duration=duration,
+                                   obstacles=obstacles, title=title, dpi=args.dpi)
+    except (OSError, ValueError, SolutionFileError) as exc:
+        print(f"bipgait animate: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    print(f"wrote {info.path}: {info.n_frames} frames, {info.duration_s:.2f} s in real time")
+    return EXIT_OK
+
+
+# --- bipgait simulate --------------------------------------------------------------
+def _floats(count: tuple[int, ...]):
+    """argparse type: comma-separated floats, as many as one of ``count``."""
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            vals = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers")
+        if len(vals) not in count:
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: expected {' or '.join(map(str, count))} comma-separated numbers")
+        return vals
+    return parse
+
+
+def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
+    from bipgait_ros.sim.controller import DEFAULT_KD, DEFAULT_KP, DEFAULT_TRUNK
+    from bipgait_ros.sim.model import CONES, ModelSettings
+
+    m = ModelSettings()
+    p = subparsers.add_parser(
+        "simulate",
+        help="track the optimal gait at a speed in MuJoCo for N periods (closed loop)",
+        description="Solve and verify the gait at --speed, check it with MuJoCo's inverse "
+        "dynamics, then track it from its initial state with feedforward torques + joint PD "
+        "(saturated at the torque limits; every contact live) for --periods periods. Writes "
+        "sim.json (fell or not and when, speed, tracking errors, slip, contact timing, "
+        "torques, energy, the inverse-dynamics agreement), joints.png, ground_forces.png and "
+        "animation.gif into --out. Exit 0 if it walked all periods, 1 if it fell, 2 bad "
+        "input, 4-6 no verified gait (as solve). See docs/SIMULATION.md.")
+    p.add_argument("--speed", type=float, required=True, help="walking speed V, m/s")
+    p.add_argument("--periods", type=int, default=10, help="gait periods (two steps each; default 10)")
+    p.add_argument("--out", required=True, help="output directory (created if needed)")
+    add_model_arguments(p)
+    p.add_argument("--kp", type=_floats((1, 3)), default=DEFAULT_KP, metavar="KP[,KP,KP]",
+                   help="joint stiffness N m/rad, one value or hip,knee,ankle (default "
+                   + ",".join(f"{v:g}" for v in DEFAULT_KP) + ")")
+    p.add_argument("--kd", type=_floats((1, 3)), default=DEFAULT_KD, metavar="KD[,KD,KD]",
+                   help="joint damping N m s/rad, one value or hip,knee,ankle (default "
+                   + ",".join(f"{v:g}" for v in DEFAULT_KD) + ")")
+    p.add_argument("--trunk-kp", type=float, default=DEFAULT_TRUNK[0],
+                   help="trunk pitch correction on the stance hips, N m/rad (default "
+                   f"{DEFAULT_TRUNK[0]:g}; 0 = joint PD alone)")
+    p.add_argument("--trunk-kd", type=float, default=DEFAULT_TRUNK[1],
+                   help=f"its damping, N m s/rad (default {DEFAULT_TRUNK[1]:g})")
+    p.add_argument("--timestep", type=float, default=m.timestep,
+                   help=f"MuJoCo time step, s (default {m.timestep})")
+    p.add_argument("--solref", type=_floats((2,)), default=m.solref, metavar="TIMECONST,DAMPRATIO",
+                   help="contact stiffness as MuJoCo's solref (default "
+                   f"{m.solref[0]:g},{m.solref[1]:g}; a smaller time constant is a stiffer ground)")
+    p.add_argument("--cone", choices=CONES, default=m.cone,
+                   help=f"friction cone model (default {m.cone})")
+    p.add_argument("--no-animation", action="store_true", help="skip animation.gif (faster)")
+    p.set_defaults(handler=run_simulate)
+    return p
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
+    from bipgait_ros.gait.solve import GaitSolver
+    from bipgait_ros.model.robot import RobotConfigError, load_robot
+    from bipgait_ros.service.settings import packaged_robot_file
+
+    try:
+        from bipgait_ros.sim import report
+        from bipgait_ros.sim.controller import TrackingGains
+        from bipgait_ros.sim.model import ModelSettings, SimSettingsError, build
+        from bipgait_ros.sim.check import check_gait
+        from bipgait_ros.sim.simulate import SimSettings
+        settings = SimSettings(
+            periods=args.periods,
+            model=ModelSettings(timestep=args.timestep, solref=tuple(args.solref), cone=args.cone),
+            gains=TrackingGains(kp=args.kp if len(args.kp) == 3 else args.kp[0],
+                                kd=args.kd if len(args.kd) == 3 else args.kd[0],
+                                trunk_kp=args.trunk_kp, trunk_kd=args.trunk_kd))
+    except ImportError as exc:
+        print(f"bipgait simulate: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except SimSettingsError as exc:
+        print(f"bipgait simulate: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if not (args.speed > 0):
+        print(f"bipgait simulate: --speed must be a positive number, got {args.speed}",
+              file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        robot = load_robot(args.robot or packaged_robot_file())
+        options = gait_options_from(args)
+    except (OSError, RobotConfigError, ValueError) as exc:
+        print(f"bipgait simulate: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    solver = GaitSolver(robot, options)
+    try:
+        cycle = solve_and_verify(solver, args.speed).cycle
+    except GaitFailure as exc:
+        print(f"bipgait simulate: no verified gait: {exc}", file=sys.stderr)
+        return EXIT_FOR_FAILURE.get(exc.reason, EXIT_FAILED)
+    run, metrics, extra = check_gait(cycle, settings, build(robot, settings.model),
+                                     solver.options.as_dict())
+    report.write_outputs(run, metrics, Path(args.out), extra, animation=not args.no_animation)
+    tr, inv = metrics["tracking"], extra["inverse_dynamics"]
+    fate = (f"FELL at {metrics['fall_time_s']:.2f} s (period {metrics['fall_period']:.2f}: "
+            f"{metrics['fall_reason']})" if metrics["fell"] else f"walked {args.periods} periods")
+    print(f"{args.speed} m/s: {fate}; speed {metrics['speed']['achieved_m_s']:.3f} m/s, max "
+          f"tracking error {tr['max_abs_rad']:.3f} rad, slip {metrics['slip']['total_m']:.3f} m, "
+          f"mid-swing scuffs {metrics['contact']['scuffs']['count']}; mj_inverse agrees to "
+          f"{inv['max_abs_torque_error_Nm']:.1e} N m; wrote {args.out}")
+    return EXIT_FAILED if metrics["fell"] else EXIT_OK
+
+
 # --- registration ------------------------------------------------------------------
 SUBCOMMANDS = [
     add_solve_parser,
     add_atlas_parser,
+    add_seeds_parser,
+    add_sweep_parser,
+    add_walk_parser,
     add_request_parser,
     add_replay_parser,
     add_bag_parser,
+    add_urdf_parser,
+    add_animate_parser,
+    add_simulate_parser,
 ]
 
 

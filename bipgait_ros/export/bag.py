@@ -16,12 +16,23 @@ topic                      type                                offered QoS
 ``~/r_foot_wrench``        geometry_msgs/msg/WrenchStamped     reliable, volatile, 10
 ``~/base_odom``            nav_msgs/msg/Odometry               reliable, volatile, 10
 ``~/trajectory``           trajectory_msgs/msg/JointTrajectory reliable, transient_local, 1
+``~/robot_description``    std_msgs/msg/String                 reliable, transient_local, 1
+``~/markers``              visualization_msgs/msg/MarkerArray  reliable, volatile, 10
+``/tf``                    tf2_msgs/msg/TFMessage              reliable, volatile, 10
+``/tf_static``             tf2_msgs/msg/TFMessage              reliable, transient_local, 1
 =========================  ==================================  ==========================
 
+``/tf`` and ``/tf_static`` are absolute (tf2's names, whatever the namespace). The
+visual topics (export/scene.py, export/urdf.py) let a 3D view (Foxglove, RViz) show
+the robot from the bag alone: the URDF of the period's robot, its TF tree (odom ->
+base_link from the base pose, the joints, the fixed soles) and the markers.
+
 The streamed topics hold one message per stream sample t_k = k / rate over
-[0, n_periods P) (half-open, so a looped replay is seamless); ``~/trajectory`` holds
+[0, n_periods P) (half-open, so a looped replay is seamless), ``~/markers`` one per
+``scene.marker_stride(rate)`` samples (about 25 Hz); ``~/trajectory`` holds
 one message, the whole period (one point per sample of the ``trajectory`` period
-passed, by default the period's own grid), stamped at the start time. Every message's
+passed, by default the period's own grid), stamped at the start time, and so do the
+other latched topics (``~/robot_description``, ``/tf_static``). Every message's
 log time (and publish time) equals its header stamp: start_time_ns + round(t_k 1e9).
 
 What the MCAP file carries, as rosbag2's own MCAP storage plugin writes it:
@@ -90,6 +101,8 @@ from bipgait_ros.export.ros_convention import (
     stream_times,
     wrench_msg,
 )
+from bipgait_ros.export.scene import Scene, marker_stride, robot_description_msg
+from bipgait_ros.model.robot import RobotParams
 
 DEFAULT_NAMESPACE = "/bipgait"
 DEFAULT_RATE_HZ = 200.0
@@ -104,9 +117,15 @@ TOPIC_TYPES = {
     "r_foot_wrench": "geometry_msgs/msg/WrenchStamped",
     "base_odom": "nav_msgs/msg/Odometry",
     "trajectory": "trajectory_msgs/msg/JointTrajectory",
+    "robot_description": "std_msgs/msg/String",
+    "markers": "visualization_msgs/msg/MarkerArray",
+    "/tf": "tf2_msgs/msg/TFMessage",
+    "/tf_static": "tf2_msgs/msg/TFMessage",
 }
 STREAM_TOPICS = ("joint_states", "l_foot_wrench", "r_foot_wrench", "base_odom")
-LATCHED_TOPICS = ("trajectory",)
+SCENE_TOPICS = ("/tf", "markers")
+"""Streamed too: /tf with every sample, markers with every scene.marker_stride-th."""
+LATCHED_TOPICS = ("trajectory", "robot_description", "/tf_static")
 
 # RMW_DURATION_INFINITE as rosbag2 (Jazzy) records it for the default QoS durations.
 _INFINITE = {"sec": 9223372036, "nsec": 854775807}
@@ -267,6 +286,9 @@ def validate_bag_name(name: str) -> str:
 
 
 def topic_name(namespace: str, suffix: str) -> str:
+    """``<namespace>/<suffix>``; an absolute suffix (``/tf``) stays as it is."""
+    if suffix.startswith("/"):
+        return suffix
     ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
     return f"{ns}/{suffix}"
 
@@ -355,6 +377,8 @@ def write_gait_bag(
     custom_data: dict | None = None,
     compress: bool = False,
     trajectory: RosPeriod | None = None,
+    robot: RobotParams | None = None,
+    loop: bool = True,
 ) -> Path:
     """Record ``n_periods`` periods of the gait, streamed at ``rate_hz``, as a rosbag2 bag
     ``<parent_dir>/<name>`` and return its path.
@@ -367,10 +391,19 @@ def write_gait_bag(
     default). ``trajectory``: the period the one ``trajectory`` message carries, one
     point per sample (default ``period`` itself; the server passes
     :func:`ros_convention.trajectory_period`, the same as its answers' trajectory).
+    ``robot``: the robot drawn by robot_description, TF and markers (default the
+    period's own, ``period.robot``).
+    ``loop=False`` for a walk (:func:`ros_convention.ros_period_from_walk`): one pass,
+    both ends included, no repetition.
     Raises ValueError for a bad name or arguments, FileExistsError when the
     bag exists already; leaves nothing behind on failure.
     """
     validate_bag_name(name)
+    robot = robot if robot is not None else period.robot
+    if robot is None:
+        raise ValueError("the period carries no robot (make it with ros_period_from_cycle) "
+                         "and none was given: robot_description, TF and markers need it")
+    scene = Scene(robot)
     parent = Path(parent_dir)
     if not parent.is_dir():
         raise FileNotFoundError(f"bag parent directory {parent} does not exist")
@@ -383,8 +416,8 @@ def write_gait_bag(
     if start_time_ns < 0:
         raise ValueError("start_time_ns must be >= 0")
 
-    times = stream_times(period, rate_hz, n_periods)
-    stream = sample(period, times, loop=True)
+    times = stream_times(period, rate_hz, n_periods, include_end=not loop)
+    stream = sample(period, times, loop=loop)
     stamps = [start_time_ns + int(round(float(t) * 1e9)) for t in times]
 
     topics = [
@@ -393,7 +426,10 @@ def write_gait_bag(
         for s in TOPIC_TYPES
     ]
     by_suffix = {tp["suffix"]: tp for tp in topics}
-    counts = {tp["name"]: (len(stamps) if tp["suffix"] in STREAM_TOPICS else 1) for tp in topics}
+    stride = marker_stride(rate_hz)
+    counts = {tp["name"]: (len(stamps) if tp["suffix"] in STREAM_TOPICS + SCENE_TOPICS else 1)
+              for tp in topics}
+    counts[by_suffix["markers"]["name"]] = len(range(0, len(stamps), stride))
     t_first = min([start_time_ns] + stamps)
     t_last = max([start_time_ns] + stamps)
     meta = _metadata(
@@ -435,11 +471,16 @@ def write_gait_bag(
             put("trajectory", joint_trajectory_msg(trajectory if trajectory is not None
                                                    else period, stamp_ns=start_time_ns),
                 start_time_ns, 0)
+            put("robot_description", robot_description_msg(robot), start_time_ns, 0)
+            put("/tf_static", scene.tf_static_msg(start_time_ns), start_time_ns, 0)
             for i, stamp in enumerate(stamps):
                 put("joint_states", joint_state_msg(stream, i, stamp), stamp, i)
                 put("l_foot_wrench", wrench_msg(stream, i, stamp, "l"), stamp, i)
                 put("r_foot_wrench", wrench_msg(stream, i, stamp, "r"), stamp, i)
                 put("base_odom", odometry_msg(stream, i, stamp), stamp, i)
+                put("/tf", scene.tf_msg(stream, i, stamp), stamp, i)
+                if i % stride == 0:
+                    put("markers", scene.markers_msg(stream, i, stamp), stamp, i // stride)
             writer.add_metadata("rosbag2", {"serialized_metadata": _dump_yaml(meta)})
             writer.finish()
             f.flush()
@@ -787,7 +828,7 @@ def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None) -> It
 
 
 __all__ = [
-    "BagMessage", "DEFAULT_NAMESPACE", "DEFAULT_RATE_HZ", "TOPIC_TYPES", "STREAM_TOPICS",
+    "BagMessage", "DEFAULT_NAMESPACE", "DEFAULT_RATE_HZ", "TOPIC_TYPES", "STREAM_TOPICS", "SCENE_TOPICS",
     "LATCHED_TOPICS", "STREAM_QOS", "LATCHED_QOS", "qos_profile", "topic_qos",
     "interface_prefixes", "find_msg_file", "msg_dependencies", "message_definition",
     "type_description_hash", "validate_bag_name", "topic_name", "write_gait_bag",

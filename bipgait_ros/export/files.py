@@ -139,3 +139,52 @@ def read_solution(path: Path, model_sha256: str, options: GaitOptions) -> GaitSo
     if not (math.isfinite(speed) and speed > 0 and all(np.all(np.isfinite(v)) for v in (z, *lam.values()))):
         raise SolutionFileError(f"{path}: holds non-finite values")
     return GaitSolution(speed, z, report, stored, str(data.get("initial_guess", "")), **lam)
+
+
+def write_gait_directory(out: Path, result, model_sha256: str, plots: bool = True) -> None:
+    """What ``bipgait solve`` writes for a verified gait (a ``GaitResult``): solution.json,
+    samples.csv, the three plots, and gait.json last (its presence means the rest is there)."""
+    from bipgait_ros.export.plots import write_plots  # plots imports this module
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_solution(out / "solution.json", result.solution, model_sha256)
+    write_samples_csv(out / "samples.csv", result.cycle)
+    if plots:
+        write_plots(result.cycle, out)
+    write_gait_json(out / "gait.json", result.cycle, result.solution)
+def read_result_dir(out_dir, robot) -> GaitCycle:
+    """The step a ``bipgait solve`` directory holds (gait.json + samples.csv), as a
+    GaitCycle of ``robot`` (figures from gait.json, no verification re-run). Raises
+    SolutionFileError when the files are missing, unreadable or made for another robot."""
+    out_dir = Path(out_dir)
+    try:
+        gait = json.loads((out_dir / "gait.json").read_text())
+        with open(out_dir / "samples.csv", newline="") as f:
+            rows = list(csv.reader(f))
+        header, body = rows[0], np.array(rows[1:], dtype=float)
+    except FileNotFoundError as exc:
+        raise SolutionFileError(f"{out_dir} is not a `bipgait solve` directory: no {Path(exc.filename).name}") from exc
+    except (OSError, ValueError, IndexError) as exc:
+        raise SolutionFileError(f"{out_dir}: unreadable gait.json or samples.csv ({exc})") from exc
+    if tuple(header) != tuple(SAMPLE_COLUMNS) or body.ndim != 2 or body.shape[0] < 2:
+        raise SolutionFileError(f"{out_dir}/samples.csv: expected the columns {', '.join(SAMPLE_COLUMNS)}")
+    if gait.get("model_sha256") != robot.source_sha256:
+        raise SolutionFileError(f"{out_dir} was solved for another robot file (model hash differs); "
+                                "give that file with --robot")
+    col = {name: k for k, name in enumerate(SAMPLE_COLUMNS)}
+
+    def block(prefix, names):
+        return body[:, [col[f"{prefix}{n}"] for n in names]]
+
+    qs = range(1, 10)
+    try:
+        return GaitCycle(
+            robot=robot, speed=float(gait["speed"]), step_length=float(gait["step_length"]),
+            t_ds=float(gait["t_ds"]), t_ss=float(gait["t_ss"]), t=body[:, 0],
+            phase=body[:, 1].astype(int), q=block("q", qs), dq=block("dq", qs),
+            ddq=block("ddq", qs), u=block("u", range(4, 10)),
+            forces=body[:, [col[n] for n in FORCE_NAMES]], figures=gait,
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise SolutionFileError(f"{out_dir}/gait.json lacks the step's figures ({exc})") from exc

@@ -438,3 +438,58 @@ def write_atlas_plot(rows: list[dict], out_dir) -> Path:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     return _save(atlas_figure(rows), out / ATLAS_FILE)
+
+
+WALK_FILE = "walk.png"
+
+
+def walk_figure(rows: list[dict], period) -> Figure:
+    """A walk: commanded and mean speed and step length per step, then the joint angles,
+    torques and normal ground forces over the whole walk, junctions marked.
+
+    ``rows``: :meth:`bipgait_ros.gait.walk.Walk.summary`; ``period``: the walk as one
+    :class:`~bipgait_ros.export.ros_convention.RosPeriod` (ROS joints, signs and legs:
+    joint positions and efforts are the negated paper relative angles and torques).
+    """
+    fig = Figure(figsize=(12, 13), constrained_layout=True)
+    axes = fig.subplots(5, 1)
+    index = np.array([r["index"] for r in rows])
+    ax = axes[0]
+    ax.step(index, [r["to_speed"] for r in rows], where="mid", color="0.5", label="target speed of the step")
+    ax.plot(index, [r["mean_speed"] for r in rows], "o", color="tab:blue", label="mean speed (l_s / step time)")
+    for r in rows:
+        ax.annotate(r["kind"][0].upper(), (r["index"], r["mean_speed"]), textcoords="offset points",
+                    xytext=(0, 6), ha="center", fontsize=7)
+    ax.set_ylabel("speed (m/s)")
+    ax.legend(fontsize=8, loc="upper left")
+    ax = axes[1]
+    ax.bar(index, [r["step_length"] for r in rows], color="tab:green")
+    ax.set_ylabel("step length (m)")
+    ax.set_xlabel("step index (S start, C cycle, T transition, P stop)")
+    junctions = [r["start_time"] for r in rows[1:]]
+    t = period.t
+    for ax, values, label in ((axes[2], period.position, "joint position (rad, ROS)"),
+                              (axes[3], period.effort, "joint effort (N m, ROS)")):
+        for k, name in enumerate(period.joint_names):
+            ax.plot(t, values[:, k], lw=0.9, label=name, color=f"C{k}")
+        ax.set_ylabel(label)
+        ax.legend(ncol=6, fontsize=7, loc="upper right")
+    ax = axes[4]
+    ax.plot(t, period.l_wrench[:, 2], lw=0.9, label="left sole force z", color="tab:red")
+    ax.plot(t, period.r_wrench[:, 2], lw=0.9, label="right sole force z", color="tab:blue")
+    ax.set_ylabel("normal force (N)")
+    ax.set_xlabel("walk time (s); dotted: junctions between steps")
+    ax.legend(fontsize=8, loc="upper right")
+    for a in axes[2:]:
+        for tj in junctions:
+            a.axvline(tj, color="0.6", ls=":", lw=0.7)
+    for a in axes:
+        a.grid(True, alpha=0.4)
+    fig.suptitle(f"Walk of {len(rows)} steps, {period.t[-1]:.2f} s")
+    return fig
+
+
+def write_walk_plot(rows: list[dict], period, out_dir) -> Path:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    return _save(walk_figure(rows, period), out / WALK_FILE)

@@ -88,6 +88,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from bipgait_ros.gait.cycle import DOUBLE_SUPPORT, SINGLE_SUPPORT, GaitCycle
+from bipgait_ros.model.robot import RobotParams
 
 JOINT_NAMES = (
     "l_hip_pitch", "l_knee_pitch", "l_ankle_pitch",
@@ -135,6 +136,8 @@ class RosPeriod:
     ``l_contact``, ``r_contact``: (M,) bool, the foot touches the ground.
     ``step_index``: (M,) int, 0 for the first step (right leg stance), 1 for the second.
     ``phase``: (M,) int, DOUBLE_SUPPORT or SINGLE_SUPPORT of the cycle.
+    ``robot``: the robot the gait was solved for (its URDF, TF and markers are drawn from
+    it), or None.
     """
 
     t: np.ndarray
@@ -156,6 +159,7 @@ class RosPeriod:
     step_time: float
     speed: float
     joint_names: tuple[str, ...] = JOINT_NAMES
+    robot: RobotParams | None = None
 
     @property
     def period(self) -> float:
@@ -169,7 +173,7 @@ class RosPeriod:
 
 _ARRAY_FIELDS = tuple(
     f.name for f in fields(RosPeriod)
-    if f.name not in ("step_length", "step_time", "speed", "joint_names")
+    if f.name not in ("step_length", "step_time", "speed", "joint_names", "robot")
 )
 # Fields that are sampled by nearest node rather than interpolated.
 _DISCRETE_FIELDS = ("l_contact", "r_contact", "step_index", "phase")
@@ -263,8 +267,9 @@ def _check_cycle(cycle: GaitCycle) -> int:
     return n
 
 
-def _step_arrays(cycle: GaitCycle, step: int) -> dict:
-    """ROS quantities of one step; ``step`` 0: leg 1 = right, 1: leg 1 = left."""
+def _step_arrays(cycle: GaitCycle, step: int, x_offset: float | None = None) -> dict:
+    """ROS quantities of one step; ``step`` 0: leg 1 = right, 1: leg 1 = left.
+    ``x_offset``: world x of the step's origin (default ``step`` step lengths)."""
     fg = cycle.robot.foot_geometry
     q, dq, ddq = (np.asarray(a, dtype=float) for a in (cycle.q, cycle.dq, cycle.ddq))
     u = np.asarray(cycle.u, dtype=float)
@@ -302,7 +307,8 @@ def _step_arrays(cycle: GaitCycle, step: int) -> dict:
     out["l_contact"], out["r_contact"] = per_leg[left]["contact"], per_leg[right]["contact"]
 
     pitch = 0.5 * math.pi - q[:, _Q3]
-    out["base_pose"] = np.stack([q[:, _Q1] + step * cycle.step_length, q[:, _Q2], pitch], 1)
+    x0 = step * cycle.step_length if x_offset is None else x_offset
+    out["base_pose"] = np.stack([q[:, _Q1] + x0, q[:, _Q2], pitch], 1)
     out["base_rate"] = np.stack([dq[:, _Q1], dq[:, _Q2], -dq[:, _Q3]], axis=1)
     out["base_accel"] = np.stack([ddq[:, _Q1], ddq[:, _Q2], -ddq[:, _Q3]], axis=1)
     out["base_twist"] = base_twist_in_base(pitch, dq[:, _Q1], dq[:, _Q2], -dq[:, _Q3])
@@ -330,6 +336,39 @@ def ros_period_from_cycle(cycle: GaitCycle) -> RosPeriod:
         step_length=float(cycle.step_length),
         step_time=step_time,
         speed=float(cycle.speed),
+        robot=cycle.robot,
+    )
+
+
+def ros_period_from_walk(steps, x_offsets) -> RosPeriod:
+    """A whole walk (a sequence of steps, e.g. ``gait.walk.Walk.steps``) as one RosPeriod.
+
+    Step k has paper leg 1 = right for even k, left for odd k (left/right alternate as in
+    a period), its base x advanced by ``x_offsets[k]`` (the lengths of the steps before:
+    each step's own length), its times after the steps before; each junction sample is
+    kept once (from the step before). ``step_time`` is half the walk's duration, so that
+    ``period`` is the whole walk; ``speed`` is the mean speed; ``step_index`` is k % 2.
+    """
+    if not steps:
+        raise ValueError("a walk needs at least one step")
+    parts, t_parts, t0 = [], [], 0.0
+    for k, step in enumerate(steps):
+        _check_cycle(step)
+        arrays = _step_arrays(step, k % 2, float(x_offsets[k]))
+        t = np.asarray(step.t, dtype=float) - float(step.t[0]) + t0
+        first = 0 if k == 0 else 1
+        parts.append({key: v[first:] for key, v in arrays.items()})
+        t_parts.append(t[first:])
+        t0 = float(t[-1])
+    data = {key: np.concatenate([p[key] for p in parts], axis=0) for key in parts[0]}
+    data["t"] = np.concatenate(t_parts)
+    distance = float(x_offsets[-1]) + float(steps[-1].step_length)
+    return RosPeriod(
+        **{k: _readonly(v) for k, v in data.items()},
+        step_length=distance / len(steps),
+        step_time=0.5 * t0,
+        speed=distance / t0,
+        robot=steps[0].robot,
     )
 
 
@@ -403,13 +442,15 @@ def sample(period: RosPeriod, times, *, loop: bool = True) -> RosPeriod:
         step_time=period.step_time,
         speed=period.speed,
         joint_names=period.joint_names,
+        robot=period.robot,
     )
 
 
-def stream_times(period: RosPeriod, rate_hz: float, n_periods: int = 1) -> np.ndarray:
+def stream_times(period: RosPeriod, rate_hz: float, n_periods: int = 1, include_end: bool = False) -> np.ndarray:
     """Sample times k / rate_hz of a stream covering ``n_periods`` periods, half-open
     [0, n_periods P): the next period starts where this one stops, so streams and bags
-    loop seamlessly. The times are computed from the integer k (no accumulated drift)."""
+    loop seamlessly. The times are computed from the integer k (no accumulated drift).
+    ``include_end``: closed [0, n_periods P] (a walk, which does not loop, ends there)."""
     rate_hz = float(rate_hz)
     if not (math.isfinite(rate_hz) and rate_hz > 0.0):
         raise ValueError(f"rate_hz must be a finite positive number, got {rate_hz!r}")
@@ -417,7 +458,8 @@ def stream_times(period: RosPeriod, rate_hz: float, n_periods: int = 1) -> np.nd
         raise ValueError(f"n_periods must be a positive integer, got {n_periods!r}")
     total = n_periods * period.period
     k_end = math.ceil(total * rate_hz - 1e-6)  # k / rate < total
-    return np.arange(k_end, dtype=float) / rate_hz
+    times = np.arange(k_end, dtype=float) / rate_hz
+    return np.append(times, total) if include_end else times
 
 
 def resample(period: RosPeriod, rate_hz: float, *, include_end: bool = True) -> RosPeriod:

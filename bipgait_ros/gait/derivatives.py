@@ -2,8 +2,10 @@
 
 The constraints g and the criterion f of :class:`~bipgait_ros.gait.nlp.GaitNLP` are
 linear in the instants' outputs O_i = instant(a_i) for a given z
-(``GaitNLP.assemble``), and each instant's argument a_i = (its spline values, T, l_s)
-is linear in z: vec(a) = S(V) z. With E = dg/dO and e = df/dO (constant matrices),
+(``GaitNLP.assemble``), and each instant's argument a_i = (its spline values, T, the
+step lengths) is affine in z: vec(a) = S(p) z + b(p), with p the NLP parameter (a
+cycle's speed, whose l_s = V T puts it in S; a bounded step's boundary, whose given step
+lengths are b). With E = dg/dO and e = df/dO (constant matrices),
 J_i = d instant / da at a_i and mu = E^T lam_g + lam_f e^T the instants' multipliers:
 
     grad f  = df/dz + S^T blkdiag(J_i)^T e^T
@@ -31,7 +33,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from bipgait_ros.gait.nlp import PHASES, GaitNLP
+from bipgait_ros.gait.nlp import GaitNLP
 
 COMPILE_FLAGS = ("-O1", "-shared", "-fPIC")
 """-O1: compiling the double-support Hessian block takes ~15 s; -O2 gains little on
@@ -86,39 +88,43 @@ class StructuredDerivatives:
     """grad_f, jac_g and hess_lag of a GaitNLP in the signatures ``nlpsol`` takes."""
 
     def __init__(self, nlp: GaitNLP, compile_dir: Path | None = None, compile: bool = True):
-        z, speed = ca.SX.sym("z", nlp.n_z), ca.SX.sym("speed")
-        outputs = [ca.SX.sym("O", nlp.instant[ph].size1_out(0), nlp.lifted[ph]["n"]) for ph in PHASES]
+        z, p = ca.SX.sym("z", nlp.n_z), ca.SX.sym("p", nlp.n_p)
+        keys = nlp.phase_keys
+        models = [nlp.phase_model[key] for key in keys]
+        outputs = [ca.SX.sym("O", nlp.instant[m].size1_out(0), nlp.lifted[key]["n"]) for key, m in zip(keys, models)]
         o_all = ca.vertcat(*[ca.vec(o) for o in outputs])
-        f, g = nlp.assemble(z, speed, *outputs)
+        f, g = nlp.assemble(z, p, *outputs)
         coefficients = ca.vertcat(ca.jacobian(f, o_all), ca.jacobian(g, o_all))
-        if ca.depends_on(coefficients, ca.vertcat(z, speed, o_all)):
+        if ca.depends_on(coefficients, ca.vertcat(z, p, o_all)):
             raise ValueError("the NLP's f and g must be linear in the instants' outputs")
         coefficients = ca.sparsify(ca.evalf(coefficients))
         e, big_e = coefficients[0, :], coefficients[1:, :]
 
-        args = nlp.instant_arguments(z, speed)
-        selection = ca.jacobian(ca.vertcat(*[ca.vec(args[ph]) for ph in PHASES]), z)
+        args = nlp.instant_arguments(z, p)
+        stacked = ca.vertcat(*[ca.vec(args[key]) for key in keys])
+        selection = ca.jacobian(stacked, z)
         if ca.depends_on(selection, z):
-            raise ValueError("the instants' arguments must be linear in z")
-        s0 = ca.sparsify(ca.evalf(ca.substitute(selection, speed, 0.0)))
-        s1 = ca.sparsify(ca.evalf(ca.substitute(selection, speed, 1.0))) - s0
+            raise ValueError("the instants' arguments must be affine in z")
+        # vec(a) = S(p) z + b(p): S depends on the speed in a cycle (l_s = V T), b holds
+        # a bounded step's given step lengths
+        affine = ca.Function("instant_map", [p], [selection, ca.substitute(stacked, z, ca.DM.zeros(nlp.n_z))])
 
         # The part not through the instants' outputs (lifting, dense joint bounds, eq. 52).
         lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
         zeros = [ca.DM.zeros(o.shape) for o in outputs]
-        f0, g0 = nlp.assemble(z, speed, *zeros)
-        rest = ca.Function("rest", [z, speed], [f0, ca.gradient(f0, z), g0, ca.jacobian(g0, z)])
-        rest_hessian = ca.Function("rest_hessian", [z, speed, lam_f, lam_g],
+        f0, g0 = nlp.assemble(z, p, *zeros)
+        rest = ca.Function("rest", [z, p], [f0, ca.gradient(f0, z), g0, ca.jacobian(g0, z)])
+        rest_hessian = ca.Function("rest_hessian", [z, p, lam_f, lam_g],
                                    [ca.hessian(lam_f * f0 + ca.dot(lam_g, g0), z)[0]])
 
         blocks = []
-        for ph in PHASES:
-            instant = nlp.instant[ph]
+        for model in dict.fromkeys(models):  # one pair of blocks per phase model
+            instant = nlp.instant[model]
             a = ca.SX.sym("a", instant.size1_in(0))
             o = instant(a)
             mu = ca.SX.sym("mu", o.numel())
-            blocks += [ca.Function("jac_" + ph, [a], [o, ca.jacobian(o, a)]),
-                       ca.Function("hes_" + ph, [a, mu], [ca.hessian(ca.dot(mu, o), a)[0]])]
+            blocks += [ca.Function("jac_" + model, [a], [o, ca.jacobian(o, a)]),
+                       ca.Function("hes_" + model, [a, mu], [ca.hessian(ca.dot(mu, o), a)[0]])]
         built = compile_functions(blocks, compile_dir) if compile else None
         self.compiled = built is not None
         if compile and not self.compiled:
@@ -127,32 +133,33 @@ class StructuredDerivatives:
                 "they run in CasADi's virtual machine, several times slower", compile_dir or default_compile_dir())
         blocks = dict(zip([b.name() for b in blocks], built or blocks))
 
-        x, p = ca.MX.sym("x", nlp.n_z), ca.MX.sym("p")
+        x, pm = ca.MX.sym("x", nlp.n_z), ca.MX.sym("p", nlp.n_p)
         mf, mg = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
-        f0, gf0, g0, jg0 = rest(x, p)
-        s = ca.MX(s0) + p * ca.MX(s1)
-        hess = rest_hessian(x, p, mf, mg)
+        f0, gf0, g0, jg0 = rest(x, pm)
+        s, offset = affine(pm)
+        hess = rest_hessian(x, pm, mf, mg)
         o_parts, d_parts, arg_row, out_row = [], [], 0, 0
-        for ph in PHASES:  # per phase: its rows of S (arguments) and columns of E (outputs)
-            n, n_a, n_out = nlp.lifted[ph]["n"], nlp.instant[ph].size1_in(0), nlp.instant[ph].size1_out(0)
-            s_ph = s[arg_row:arg_row + n * n_a, :]
+        for key, model in zip(keys, models):  # per phase: its rows of S (arguments) and columns of E (outputs)
+            n, n_a, n_out = nlp.lifted[key]["n"], nlp.instant[model].size1_in(0), nlp.instant[model].size1_out(0)
+            rows = slice(arg_row, arg_row + n * n_a)
+            s_ph = s[rows, :]
             cols = list(range(out_row, out_row + n * n_out))
             arg_row, out_row = arg_row + n * n_a, out_row + n * n_out
-            a_ph = ca.reshape(ca.mtimes(s_ph, x), n_a, n)
-            out, jac = blocks["jac_" + ph].map(n)(a_ph)
+            a_ph = ca.reshape(ca.mtimes(s_ph, x) + offset[rows], n_a, n)
+            out, jac = blocks["jac_" + model].map(n)(a_ph)
             o_parts.append(ca.vec(out))
             d_parts.append(ca.mtimes(ca.diagcat(*ca.horzsplit(jac, n_a)), s_ph))
             mu_ph = ca.mtimes(ca.MX(big_e[:, cols].T), mg) + mf * ca.MX(e[:, cols].T)  # the instants' multipliers
-            h_blocks = blocks["hes_" + ph].map(n)(a_ph, ca.reshape(mu_ph, n_out, n))
+            h_blocks = blocks["hes_" + model].map(n)(a_ph, ca.reshape(mu_ph, n_out, n))
             hess = hess + ca.mtimes(s_ph.T, ca.mtimes(ca.diagcat(*ca.horzsplit(h_blocks, n_a)), s_ph))
         o_val, d = ca.vertcat(*o_parts), ca.vertcat(*d_parts)
-        self.grad_f = ca.Function("nlp_grad_f", [x, p], [f0 + ca.mtimes(ca.MX(e), o_val),
+        self.grad_f = ca.Function("nlp_grad_f", [x, pm], [f0 + ca.mtimes(ca.MX(e), o_val),
                                                          gf0 + ca.mtimes(d.T, ca.MX(e.T))],
                                   ["x", "p"], ["f", "grad_f_x"])
-        self.jac_g = ca.Function("nlp_jac_g", [x, p], [g0 + ca.mtimes(ca.MX(big_e), o_val),
+        self.jac_g = ca.Function("nlp_jac_g", [x, pm], [g0 + ca.mtimes(ca.MX(big_e), o_val),
                                                        jg0 + ca.mtimes(ca.MX(big_e), d)],
                                  ["x", "p"], ["g", "jac_g_x"])
-        self.hess_lag = ca.Function("nlp_hess_l", [x, p, mf, mg], [ca.triu(hess)],
+        self.hess_lag = ca.Function("nlp_hess_l", [x, pm, mf, mg], [ca.triu(hess)],
                                     ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
 
     def nlpsol_options(self) -> dict:

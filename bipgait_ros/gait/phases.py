@@ -42,18 +42,23 @@ feet: heel and toe points of both feet, (A6, B6, A9, B9) as 8 numbers.
 """
 
 
-def obstacle_height(x, l_s, sole_length, apex):
+def obstacle_height(x, l_s, sole_length, apex, l_rear=None):
     """Height of the virtual obstacle (eq. 35, Fig. 6) at abscissa x, 0 outside it.
 
-    A circular arc from the swing toe's take-off point x = l_F - l_s to the swing heel's
-    landing point x = l_s, with apex height ``apex`` at its middle.
+    A circular arc from the swing toe's take-off point x = l_F - l_rear to the swing
+    heel's landing point x = l_s, with apex height ``apex`` at its middle; l_rear, the
+    previous step's length, is l_s in a periodic gait (the default).
     """
-    x_start = sole_length - l_s
+    x_start = sole_length - (l_s if l_rear is None else l_rear)
     chord = l_s - x_start
     radius = (chord * chord / 4.0 + apex * apex) / (2.0 * apex)
     middle = 0.5 * (x_start + l_s)
     centre_y = apex - radius
-    return ca.fmax(0.0, centre_y + ca.sqrt(ca.fmax(radius * radius - (x - middle) ** 2, 0.0)))
+    # A chord shorter than twice the apex (start and stop steps) puts the circle's centre
+    # above the ground: the height is the arc's only between its end points. The floor
+    # under the square root keeps its derivative finite where it is not used.
+    arc = centre_y + ca.sqrt(ca.fmax(radius * radius - (x - middle) ** 2, 1e-12))
+    return ca.if_else((x - x_start) * (l_s - x) > 0.0, ca.fmax(0.0, arc), 0.0)
 
 
 def _time_derivatives(q_expr, coords, rates, accels):

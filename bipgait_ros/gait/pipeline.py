@@ -11,6 +11,7 @@ from typing import Callable
 
 from bipgait_ros.gait.cycle import GaitCycle
 from bipgait_ros.gait.guess import GuessShape
+from bipgait_ros.gait.seeds import SeedTable
 from bipgait_ros.gait.solve import GaitSolution, GaitSolver, Progress, SolveCancelled
 from bipgait_ros.gait.verify import sample_and_verify
 
@@ -45,13 +46,23 @@ def solve_and_verify(
     on_progress: Callable[[Progress], None] | None = None,
     cancel: threading.Event | None = None,
     retry_cold: bool = True,
+    seeds: SeedTable | None = None,
 ) -> GaitResult:
     """A verified optimum at ``speed``, or :class:`GaitFailure` saying why not.
+
+    A seed table (``seeds.py``) that spans ``speed`` gives the warm start unless
+    ``warm_start`` is nearer: a cached neighbour 0.1 m/s away loses to the table's optimum
+    at the speed itself (with the gait-quality defaults the 0.4 -> 0.5 m/s warm start
+    falls back to a long cold solve, the table's 0.5 m/s optimum takes 0-1 iterations).
 
     A warm start that fails (no optimum, or one that fails verification) is retried once
     from the cold guess (unless ``retry_cold`` is false, as for timing warm starts): a
     neighbour's optimum is a convenience, never a reason to fail.
     """
+    if seeds is not None and seeds.covers(speed):
+        seeded = seeds.warm_start(solver.options, speed)
+        if warm_start is None or abs(seeded.speed - speed) <= abs(warm_start.speed - speed):
+            warm_start = seeded
     if warm_start is not None and not retry_cold:
         return _solve_once(solver, speed, warm_start, shape, on_progress, cancel)
     if warm_start is not None:
@@ -61,7 +72,8 @@ def solve_and_verify(
             if exc.reason == "cancelled":
                 raise
             result = _solve_once(solver, speed, None, shape, on_progress, cancel)
-            result.solution.notes["warm_start_failed"] = f"from {warm_start.speed:.3f} m/s: {exc}"
+            result.solution.notes["warm_start_failed"] = (
+                f"{warm_start.notes.get('seed_table') or f'from {warm_start.speed:.3f} m/s'}: {exc}")
             return result
     return _solve_once(solver, speed, None, shape, on_progress, cancel)
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from bipgait_ros.gait.derivatives import StructuredDerivatives
 from bipgait_ros.gait.guess import GuessShape, initial_guess
-from bipgait_ros.gait.nlp import GaitNLP, GaitOptions
+from bipgait_ros.gait.nlp import CYCLE_STEP, GaitNLP, GaitOptions, StepKind
 from bipgait_ros.model.robot import RobotParams
 
 IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -45,6 +45,8 @@ class SolverReport:
     solve_time_s: float
     setup_time_s: float
     message: str = ""
+    evaluation_time_s: float | None = None  # of solve_time_s: f, g and their derivatives (the rest
+                                            # is IPOPT's linear algebra and bookkeeping)
 
 
 @dataclass
@@ -59,6 +61,7 @@ class GaitSolution:
     lam_x: np.ndarray | None = None   # IPOPT's multipliers, for warm starts
     lam_g: np.ndarray | None = None
     notes: dict = field(default_factory=dict)  # JSON-safe facts for gait.json (multi-start spread)
+    parameters: np.ndarray | None = None  # the NLP parameter of a non-periodic step (its boundary)
 
     @property
     def step_length(self) -> float:
@@ -137,14 +140,14 @@ class _IterationCallback(ca.Callback):
 
 
 class GaitSolver:
-    """IPOPT on a :class:`GaitNLP`; build once, solve many speeds."""
+    """IPOPT on a :class:`GaitNLP`; build once, solve many speeds (or boundary states)."""
 
     def __init__(self, robot: RobotParams, options: GaitOptions = GaitOptions(), nlp: GaitNLP | None = None,
-                 compile_dir=None):
+                 compile_dir=None, kind: StepKind = CYCLE_STEP):
         started = time.perf_counter()
         self.robot = robot
         self.options = options
-        self.nlp = nlp or GaitNLP(robot, options)
+        self.nlp = nlp or GaitNLP(robot, options, kind=kind)
         self.derivatives = StructuredDerivatives(self.nlp, compile_dir)
         self._callback = _IterationCallback(self.nlp)
         ipopt = {
@@ -187,30 +190,50 @@ class GaitSolver:
         """
         if not math.isfinite(speed) or speed <= 0.0:
             raise ValueError(f"speed must be a positive finite number, got {speed}")
-        solver, multipliers = self._solver, {}
+        if not self.nlp.kind.periodic:
+            raise ValueError(f"solve() is for cycle steps; this solver's NLP is a {self.nlp.kind.name} step")
+        multipliers = None
         if warm_start is not None:
             if warm_start.options != self.options or len(warm_start.z) != self.nlp.n_z:
                 raise ValueError("the warm start was solved with other options (knots, split, ...)")
             z0 = self.nlp.lift(rescaled_warm_start(self.nlp, warm_start, speed), speed)
-            origin = f"warm start from {warm_start.speed:.3f} m/s"
+            origin = warm_start.notes.get("seed_table") or f"warm start from {warm_start.speed:.3f} m/s"
             if warm_start.lam_g is not None and warm_start.lam_x is not None:
-                solver = self._warm_solver
-                multipliers = {"lam_x0": warm_start.lam_x, "lam_g0": warm_start.lam_g}
+                multipliers = (warm_start.lam_x, warm_start.lam_g)
         else:
             z0, origin = self.cold_guess(speed, shape), f"cold guess {shape}"
+        return self.solve_parameters(speed, z0, origin, multipliers, on_progress, cancel, speed=speed)
+
+    def solve_parameters(self, p, z0, origin: str, multipliers=None, on_progress=None, cancel=None,
+                         speed: float | None = None) -> GaitSolution:
+        """IPOPT from z0 at NLP parameter ``p`` (any kind of step); ``multipliers`` =
+        (lam_x, lam_g) of an earlier solve switch to the warm-start settings.
+
+        Raises :class:`SolveCancelled` if ``cancel`` is set during the solve.
+        """
+        solver, extra = self._solver, {}
+        if multipliers is not None:
+            solver = self._warm_solver
+            extra = {"lam_x0": multipliers[0], "lam_g0": multipliers[1]}
         with self._lock:  # one IPOPT run at a time per solver object
             self._callback.reset(on_progress, cancel)
             started = time.perf_counter()
-            sol = solver(x0=z0, p=speed, lbx=self.nlp.lbz, ubx=self.nlp.ubz,
-                         lbg=self.nlp.lbg, ubg=self.nlp.ubg, **multipliers)
+            sol = solver(x0=z0, p=p, lbx=self.nlp.lbz, ubx=self.nlp.ubz,
+                         lbg=self.nlp.lbg, ubg=self.nlp.ubg, **extra)
             elapsed = time.perf_counter() - started
             stats = solver.stats()
         status = stats["return_status"]
         if status == "User_Requested_Stop" and cancel is not None and cancel.is_set():
-            raise SolveCancelled(f"solve at {speed} m/s cancelled after {stats['iter_count']} iterations")
+            raise SolveCancelled(f"solve ({origin}) cancelled after {stats['iter_count']} iterations")
         report = SolverReport(
             name="ipopt", status=status, success=status in IPOPT_SUCCESS,
             iterations=int(stats["iter_count"]), solve_time_s=elapsed, setup_time_s=self.setup_time_s,
+            evaluation_time_s=sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_")),
         )
-        return GaitSolution(speed, np.array(sol["x"]).ravel(), report, self.options, origin,
-                            lam_x=np.array(sol["lam_x"]).ravel(), lam_g=np.array(sol["lam_g"]).ravel())
+        z = np.array(sol["x"]).ravel()
+        if speed is None:  # a non-periodic step: its mean speed, l_s / step time
+            durations = z[: len(self.nlp.phase_keys)]
+            speed = float(self.nlp.boundary(np.asarray(p, dtype=float))["l_s"]) / float(durations.sum())
+        return GaitSolution(speed, z, report, self.options, origin,
+                            lam_x=np.array(sol["lam_x"]).ravel(), lam_g=np.array(sol["lam_g"]).ravel(),
+                            parameters=None if self.nlp.kind.periodic else np.asarray(p, dtype=float))

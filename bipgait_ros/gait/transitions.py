@@ -2,8 +2,10 @@
 
 x_B = (q3i, q4i, q5i, q6i, q3m, q4m, q5m, q9m, dq1i, dq2i, dq3i, dq1m, dq2m, dq3m)
 (eq. 51 prints q6m where section 4.2.2 means q9m; MODEL.md). Ground points, in the
-step's frame: front heel A6 at the origin, rear toe B9 at (l_F - l_s, 0); the stance
-foot is flat (alpha = 0, eq. 36).
+step's frame: front heel A6 at the origin, rear toe B9 at (l_F - l_rear, 0), where
+l_rear is the length of the previous step (l_s itself in a periodic gait; a transition
+step's rear foot was placed by the gait before it); the stance foot is flat (alpha = 0,
+eq. 36).
 
 * (i): front heel touches with the foot at q6i, rear foot flat. Legs placed by eqs.
   (38)-(39); the front leg's velocities are the minimal-norm solution (46) of zero
@@ -48,43 +50,71 @@ def _right_pseudo_inverse_solve(jac, rhs):
     return ca.mtimes(jac.T, ca.solve(ca.mtimes(jac, jac.T), rhs))
 
 
-def transition_postures(kin: Kinematics, x_b, l_s) -> TransitionPostures:
-    """Eqs. (36)-(50): the three boundary configurations of a step."""
-    l_f = kin.robot.foot_geometry.sole_length
-    front_heel = ca.vertcat(0.0, 0.0)
-    rear_toe = ca.vertcat(l_f - l_s, 0.0)
-    q3i, q4i, q5i, q6i, q3m, q4m, q5m, q9m = (x_b[k] for k in range(8))
-    hip_vel_i = ca.vertcat(x_b[8], x_b[9])
-    hip_vel_m = ca.vertcat(x_b[11], x_b[12])
+X_I = (0, 1, 2, 3, 8, 9, 10)
+"""Positions in x_B of the heel-strike parameters (q3i, q4i, q5i, q6i, dq1i, dq2i, dq3i)."""
 
-    # Jacobians of the hip relations, taken symbolically on fresh symbols.
+X_M = (4, 5, 6, 7, 11, 12, 13)
+"""Positions in x_B of the toe-off parameters (q3m, q4m, q5m, q9m, dq1m, dq2m, dq3m)."""
+
+
+def _hip_jacobians(kin: Kinematics):
+    """Jacobians of the hip from a heel and from a toe pivot, on fresh symbols."""
     a = ca.SX.sym("a", 3)
-    hip_heel = kin.hip_from_heel(front_heel, a[0], a[1], a[2])
+    hip_heel = kin.hip_from_heel(ca.vertcat(0.0, 0.0), a[0], a[1], a[2])
     hip_toe = kin.hip_from_toe(ca.SX.zeros(2), a[0], a[1], a[2])
-    jac_heel = ca.Function("jac_heel", [a], [ca.jacobian(hip_heel, a)])
-    jac_toe = ca.Function("jac_toe", [a], [ca.jacobian(hip_toe, a)])
+    return (ca.Function("jac_heel", [a], [ca.jacobian(hip_heel, a)]),
+            ca.Function("jac_toe", [a], [ca.jacobian(hip_toe, a)]))
 
-    # (i): eqs. (38)-(39), (42)-(46)
-    hip_i = kin.hip_from_heel(front_heel, q4i, q5i, q6i)
-    rear_ankle_i = kin.ankle_from_toe(rear_toe, 0.0)
-    q7i, q8i = kin.leg_ik(hip_i, rear_ankle_i)
-    q_i = ca.vertcat(hip_i, q3i, q4i, q5i, q6i, q7i, q8i, 0.0)
-    front_rates_i = _right_pseudo_inverse_solve(jac_heel(ca.vertcat(q4i, q5i, q6i)), hip_vel_i)
-    rear_rates_i = ca.solve(jac_toe(ca.vertcat(q7i, q8i, 0.0))[:, 0:2], hip_vel_i)  # eq. (44)
-    dq_i = ca.vertcat(hip_vel_i, x_b[10], front_rates_i, rear_rates_i, 0.0)
 
-    # (m): eqs. (47)-(50)
-    hip_m = kin.hip_from_heel(front_heel, q4m, q5m, 0.0)
-    rear_ankle_m = kin.ankle_from_toe(rear_toe, q9m)
-    q7m, q8m = kin.leg_ik(hip_m, rear_ankle_m)
-    q_m = ca.vertcat(hip_m, q3m, q4m, q5m, 0.0, q7m, q8m, q9m)
-    front_rates_m = ca.solve(jac_heel(ca.vertcat(q4m, q5m, 0.0))[:, 0:2], hip_vel_m)  # eq. (48)
-    rear_rates_m = _right_pseudo_inverse_solve(jac_toe(ca.vertcat(q7m, q8m, q9m)), hip_vel_m)
-    dq_m = ca.vertcat(hip_vel_m, x_b[13], front_rates_m, 0.0, rear_rates_m)
+def heel_strike_posture(kin: Kinematics, x_i, l_rear):
+    """(i), eqs. (38)-(39), (42)-(46): front heel touching at the origin with its foot at
+    q6i, rear foot flat and at rest with its toe at (l_F - l_rear, 0).
 
-    # (f): eqs. (37), (41)
-    q_f = swap_legs(q_i) + ca.vertcat(l_s, 0, 0, 0, 0, 0, 0, 0, 0)
-    dq_f = swap_legs(dq_i)
+    ``x_i`` = (q3i, q4i, q5i, q6i, dq1i, dq2i, dq3i); ``l_rear`` is the length of the step
+    that brought the rear foot there (the step length itself in a periodic gait).
+    Returns (q_i, dq_i).
+    """
+    l_f = kin.robot.foot_geometry.sole_length
+    jac_heel, jac_toe = _hip_jacobians(kin)
+    q3i, q4i, q5i, q6i = (x_i[k] for k in range(4))
+    hip_vel = ca.vertcat(x_i[4], x_i[5])
+    hip = kin.hip_from_heel(ca.vertcat(0.0, 0.0), q4i, q5i, q6i)
+    q7i, q8i = kin.leg_ik(hip, kin.ankle_from_toe(ca.vertcat(l_f - l_rear, 0.0), 0.0))
+    q_i = ca.vertcat(hip, q3i, q4i, q5i, q6i, q7i, q8i, 0.0)
+    front_rates = _right_pseudo_inverse_solve(jac_heel(ca.vertcat(q4i, q5i, q6i)), hip_vel)
+    rear_rates = ca.solve(jac_toe(ca.vertcat(q7i, q8i, 0.0))[:, 0:2], hip_vel)  # eq. (44)
+    return q_i, ca.vertcat(hip_vel, x_i[6], front_rates, rear_rates, 0.0)
+
+
+def toe_off_posture(kin: Kinematics, x_m, l_rear):
+    """(m), eqs. (47)-(50): front foot flat at rest with its heel at the origin, rear foot
+    at q9m pivoting on its toe at (l_F - l_rear, 0).
+
+    ``x_m`` = (q3m, q4m, q5m, q9m, dq1m, dq2m, dq3m). Returns (q_m, dq_m).
+    """
+    l_f = kin.robot.foot_geometry.sole_length
+    jac_heel, jac_toe = _hip_jacobians(kin)
+    q3m, q4m, q5m, q9m = (x_m[k] for k in range(4))
+    hip_vel = ca.vertcat(x_m[4], x_m[5])
+    hip = kin.hip_from_heel(ca.vertcat(0.0, 0.0), q4m, q5m, 0.0)
+    q7m, q8m = kin.leg_ik(hip, kin.ankle_from_toe(ca.vertcat(l_f - l_rear, 0.0), q9m))
+    q_m = ca.vertcat(hip, q3m, q4m, q5m, 0.0, q7m, q8m, q9m)
+    front_rates = ca.solve(jac_heel(ca.vertcat(q4m, q5m, 0.0))[:, 0:2], hip_vel)  # eq. (48)
+    rear_rates = _right_pseudo_inverse_solve(jac_toe(ca.vertcat(q7m, q8m, q9m)), hip_vel)
+    return q_m, ca.vertcat(hip_vel, x_m[6], front_rates, 0.0, rear_rates)
+
+
+def next_step_frame(q_next, dq_next, l_s):
+    """A state given in the next step's frame, seen from this step's frame: legs
+    swapped, x shifted by the step length (eqs. 37, 41)."""
+    return swap_legs(q_next) + ca.vertcat(l_s, 0, 0, 0, 0, 0, 0, 0, 0), swap_legs(dq_next)
+
+
+def transition_postures(kin: Kinematics, x_b, l_s) -> TransitionPostures:
+    """Eqs. (36)-(50): the three boundary configurations of a periodic step."""
+    q_i, dq_i = heel_strike_posture(kin, ca.vertcat(*[x_b[k] for k in X_I]), l_s)
+    q_m, dq_m = toe_off_posture(kin, ca.vertcat(*[x_b[k] for k in X_M]), l_s)
+    q_f, dq_f = next_step_frame(q_i, dq_i, l_s)  # eqs. (37), (41)
     return TransitionPostures(q_i, dq_i, q_m, dq_m, q_f, dq_f)
 
 

@@ -147,8 +147,17 @@ def load_robot(path: str | Path | None = None) -> RobotParams:
     Raises :class:`RobotConfigError` on bad data.
     """
     path = Path(path) if path is not None else packaged_robot_file()
-    raw = path.read_bytes()
-    data = yaml.safe_load(raw)
+    return robot_from_bytes(path.read_bytes(), path)
+
+
+def robot_from_bytes(raw: bytes, path: str | Path = "<robot file>") -> RobotParams:
+    """:func:`load_robot` of a robot file's content (``path`` names it in messages and
+    gives the default name); the hash is the content's, as for the file."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(raw)
+    except yaml.YAMLError as exc:
+        raise RobotConfigError(f"{path}: not valid YAML ({exc})") from exc
     if not isinstance(data, dict):
         raise RobotConfigError(f"{path}: expected a mapping at the top level")
     try:

@@ -62,6 +62,14 @@ PARAMETER_HELP = {
     "knots_ds": "spline knots of the double-support phase",
     "knots_ss": "spline knots of the single-support phase",
     "max_iter": "IPOPT iteration limit",
+    "formulation": '"quality" (the gait-quality constraints below) or "paper" (section 4 of the paper)',
+    "swing_clearance": '"profile" (heel and toe above clearance_height) or "obstacle" (eq. 35)',
+    "clearance_height": "swing heel and toe clearance outside the lift-off/touch-down windows, m",
+    "clearance_window": "share of single support at lift-off and at touch-down where the clearance ramps",
+    "clearance_backoff": "m added to the clearance in the NLP",
+    "contact_backoff": "N spared in unilaterality, friction and the normal-force bound",
+    "min_double_support": "shortest double support, s",
+    "max_normal_force": "peak total normal ground force, in weights (0 = no bound)",
     "solver_workers": "solver processes (each solves one speed at a time)",
     "prewarm_speeds": "speeds solved in the background at start-up, m/s",
     "stream_on_success": "start streaming a gait as soon as a request served it",
@@ -93,6 +101,7 @@ class GaitNode(Node):
         self._trajectories: dict[int, object] = {}
         self._traj_lock = threading.Lock()
         self.streamer = GaitStreamer(self, self.settings.stream_rate_hz)
+        self.streamer.describe(self.robot)
         self.get_gait_srv = self.create_service(GetGait, "~/get_gait", self._on_get_gait,
                                                 qos_profile=SERVICE_QOS, callback_group=group)
         self.start_stream_srv = self.create_service(Trigger, "~/start_stream",

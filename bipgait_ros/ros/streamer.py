@@ -33,6 +33,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from bipgait_ros.export import ros_convention as rc
 from bipgait_ros.export.bag import STREAM_TOPICS, topic_qos
+from bipgait_ros.ros import scene_messages
 
 BATCH_S = 0.1
 """Seconds of stream interpolated at once (about 0.2 ms of work at 1 kHz)."""
@@ -40,7 +41,8 @@ MAX_LAG_S = 0.1
 """A sample overdue by more than this is skipped, not published late."""
 
 TYPES = {"joint_states": JointState, "l_foot_wrench": WrenchStamped,
-         "r_foot_wrench": WrenchStamped, "base_odom": Odometry, "trajectory": JointTrajectory}
+         "r_foot_wrench": WrenchStamped, "base_odom": Odometry, "trajectory": JointTrajectory,
+         **scene_messages.TYPES}
 
 
 def qos_from_profile(profile: dict) -> QoSProfile:
@@ -138,6 +140,7 @@ class _Stream:
         self.gait, self.rate_hz = gait, rate_hz
         self.due0, self.stamp0_ns, self.t0 = due0, stamp0_ns, t0
         self.msgs = StreamMessages(gait.period)
+        self.scene = scene_messages.SceneMessages(gait.period, rate_hz)
         self.k = 0
         self.kb = self.kb_end = 0   # the loaded batch holds samples kb .. kb_end - 1
         self.stamps: list[int] = []
@@ -156,13 +159,16 @@ class _Stream:
         """Interpolate the batch of samples from k on."""
         self.kb, self.kb_end = self.k, self.k + self.batch_n
         ks = np.arange(self.kb, self.kb_end)
-        self.msgs.load(rc.sample(self.gait.period, self.t0 + ks / self.rate_hz, loop=True))
+        batch = rc.sample(self.gait.period, self.t0 + ks / self.rate_hz, loop=True)
+        self.msgs.load(batch)
+        self.scene.load(batch)
         self.stamps = [self.stamp_ns(int(k)) for k in ks]
 
 
 class GaitStreamer:
     """Publishes on ``~/joint_states``, ``~/l_foot_wrench``, ``~/r_foot_wrench``,
-    ``~/base_odom`` and (latched) ``~/trajectory`` of ``node``.
+    ``~/base_odom``, ``/tf``, ``~/markers`` and (latched) ``~/trajectory``,
+    ``~/robot_description``, ``/tf_static`` of ``node`` (``ros/scene_messages.py``).
 
     One long-lived thread owns every piece of stream state (which gait, which rate, the
     stamp and deadline clocks): :meth:`offer`, :meth:`play`, :meth:`start`,
@@ -178,7 +184,8 @@ class GaitStreamer:
 
     def __init__(self, node, rate_hz: float, prefix: str = "~/"):
         self.node = node
-        self.pubs = {s: node.create_publisher(TYPES[s], prefix + s, topic_qos_profile(s))
+        self.pubs = {s: node.create_publisher(TYPES[s], s if s.startswith("/") else prefix + s,
+                                              topic_qos_profile(s))
                      for s in TYPES}
         self._stream_pubs = tuple(self.pubs[s] for s in STREAM_TOPICS)
         self._commands: queue.SimpleQueue = queue.SimpleQueue()
@@ -196,6 +203,12 @@ class GaitStreamer:
     @property
     def streaming(self) -> bool:
         return self.key is not None
+
+    def describe(self, robot) -> None:
+        """Latch ``robot``'s URDF on ``~/robot_description`` and its fixed frames on
+        ``/tf_static`` (transient local, as robot_state_publisher does)."""
+        for suffix, msg in scene_messages.latched(robot).items():
+            self.pubs[suffix].publish(msg)
 
     def offer(self, gait: StreamGait, stream: bool = True, restart: bool = False) -> bool:
         """Make ``gait`` the one :meth:`start` plays; with ``stream``, also stream it now
@@ -344,6 +357,8 @@ class GaitStreamer:
         stream.msgs.set(i, stream.stamps[i])
         for pub, msg in zip(self._stream_pubs, stream.msgs.messages):
             pub.publish(msg)
+        for suffix, msg in stream.scene.tick(k, i, stream.stamps[i]):
+            self.pubs[suffix].publish(msg)
         self.last_stamp_ns = stream.stamps[i]
         self.published += 1
         stream.k = k + 1

@@ -21,7 +21,7 @@ from pathlib import Path
 from bipgait_ros.export.bag import remove_abandoned
 from bipgait_ros.export.files import (SolutionFileError, atomic_write, gait_summary, read_solution,
                                       solution_record)
-from bipgait_ros.gait.nlp import FORMULATION
+from bipgait_ros.gait.seeds import options_sha256 as options_hash
 
 FORMAT = "bipgait_ros.gait_cache/1"
 _FILE = re.compile(r"gait_v(\d{4,5})mmps_([0-9a-f]{16})\.json")
@@ -29,12 +29,6 @@ _FILE = re.compile(r"gait_v(\d{4,5})mmps_([0-9a-f]{16})\.json")
 
 class CacheError(ValueError):
     """A cache file that cannot be served (corrupt, mismatched or failing verification)."""
-
-
-def options_hash(options) -> str:
-    """Hash of the solver options and of the NLP's formulation (its unknowns' layout)."""
-    data = {**options.as_dict(), "formulation": FORMULATION}
-    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
 
 def speed_mm(speed: float) -> int:
@@ -77,24 +71,25 @@ def make_key(speed: float, model_sha256: str, options) -> CacheKey:
     return CacheKey(speed_mm(speed), model_sha256, options_hash(options))
 
 
-def entry_text(key: CacheKey, solution, cycle) -> str:
-    """The JSON of a cache file: solution.json's fields, the key, the gait.json summary."""
+def entry_text(key: CacheKey, solution, cycle=None, summary: dict | None = None) -> str:
+    """The JSON of a cache file: solution.json's fields, the key, the gait.json summary
+    (of ``cycle``, or ``summary`` when it is at hand without one, as a sweep's gait.json)."""
     data = {
         "format": FORMAT,
         "key": {"mm_per_s": key.mm_per_s, "model_sha256": key.model_sha256,
                 "options_sha256": key.options_sha256},
         **solution_record(solution, key.model_sha256),
-        "summary": gait_summary(cycle, solution),
+        "summary": summary if summary is not None else gait_summary(cycle, solution),
     }
     return json.dumps(data) + "\n"
 
 
-def write_entry(cache_dir: Path, key: CacheKey, solution, cycle) -> Path:
+def write_entry(cache_dir: Path, key: CacheKey, solution, cycle=None, summary: dict | None = None) -> Path:
     """Write the entry atomically (temporary file, fsync, rename). The temporary file
     is flock'ed while it is written, so :func:`remove_abandoned_temp_files` of another
     process never takes a live writer's file."""
     path = Path(cache_dir) / key.file_name
-    text = entry_text(key, solution, cycle)
+    text = entry_text(key, solution, cycle, summary)
 
     def write(f):
         fcntl.flock(f.fileno(), fcntl.LOCK_EX)

@@ -175,6 +175,10 @@ class GaitService:
         self.cache_dir_error = self._ensure_dir(self.cache_dir, "cache")
         self.bag_dir_error = self._ensure_dir(self.bag_dir, "bag")
         self._remove_abandoned()
+        if self.settings.seed_dir and not self.cache_dir_error:
+            from bipgait_ros.studies.seed import seed_cache
+
+            seed_cache(self.settings.seed_dir, self.robot, self.options, self.cache_dir, self._log)
         self._disk: dict[int, Path] = cachemod.scan(self.cache_dir, self._digest)
         self.stats = {"solves": 0, "cache_hits": 0, "disk_loads": 0, "corrupt_entries": 0,
                       "joined": 0, "failures": 0}
@@ -501,6 +505,9 @@ class GaitService:
 
     def _store_solved(self, flight: _Flight, result) -> GaitAnswer:
         key = flight.key
+        start = result.solution.initial_guess
+        if start.startswith("seed table"):  # the table was nearer than the cached neighbour
+            flight.warm_from = None
         entry = self._make_entry(key, result.solution, result.cycle, warm_from=flight.warm_from)
         notes = []
         if not self.cache_dir_error:
@@ -520,8 +527,8 @@ class GaitService:
         settings = self.settings
         self._ensure_bag(entry, settings)
         rep = result.solution.report
-        how = f"warm-started from {fmt_speed(flight.warm_from)} m/s" if flight.warm_from is not None \
-            else "cold start"
+        how = (f"warm-started from {fmt_speed(flight.warm_from)} m/s" if flight.warm_from is not None
+               else f"warm-started from the {start}" if start.startswith("seed table") else "cold start")
         msg = (f"solved {fmt_speed(key.speed)} m/s ({how}): {rep.name.upper()} {rep.status}, "
                f"{rep.iterations} iterations, {rep.solve_time_s:.2f} s; verified on the 1 kHz grid")
         self._log(logging.INFO, f"{msg}; cache {entry.cache_path or '-'}; bag {entry.bag_path or '-'}")

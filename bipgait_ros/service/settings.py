@@ -23,6 +23,12 @@ class InvalidSettings(ValueError):
     """Settings the service cannot run with; ``str()`` says which and what is valid."""
 
 
+QUALITY_FIELDS = ("formulation", "swing_clearance", "clearance_height", "clearance_window",
+                  "clearance_backoff", "contact_backoff", "min_double_support", "max_normal_force")
+"""Settings that choose the NLP's gait-quality constraints (GaitOptions fields and the preset)."""
+
+FORMULATIONS = ("quality", "paper")
+
 PERIOD_SAMPLE_RATE_HZ = 1000.0
 """The rate a served gait period is sampled at (the 1 kHz verification grid of
 ``gait.verify.sample_and_verify``): the highest ``trajectory_rate_hz``."""
@@ -58,16 +64,27 @@ class ServiceSettings:
     knots_ds: int = 5
     knots_ss: int = 9
     max_iter: int = 3000
+    # The gait-quality options of GaitOptions (docs/MODEL.md); formulation "paper"
+    # replaces the fields PAPER_FORMULATION names by the paper's constraints.
+    formulation: str = "quality"
+    swing_clearance: str = "profile"
+    clearance_height: float = 0.02
+    clearance_window: float = 0.25
+    clearance_backoff: float = 0.003
+    contact_backoff: float = 5.0
+    min_double_support: float = 0.05
+    max_normal_force: float = 2.0
     solver_workers: int = 1
     prewarm_speeds: tuple = ()
     stream_on_success: bool = True
     bag_periods: int = 1
     max_queued_solves: int = 16
+    seed_dir: str = ""  # a `bipgait sweep` output: its gaits of this robot file seed the cache
 
     # Parameters that define the solver, files or worker processes: fixed at start-up
     # (ROS read_only); the others may change while the node runs.
     READ_ONLY = ("robot_file", "cache_dir", "bag_dir", "knots_ds", "knots_ss", "max_iter",
-                 "solver_workers", "prewarm_speeds")
+                 "solver_workers", "prewarm_speeds", "seed_dir") + QUALITY_FIELDS
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
@@ -109,6 +126,12 @@ class ServiceSettings:
         if not isinstance(self.stream_on_success, bool):
             raise InvalidSettings(
                 f"stream_on_success = {self.stream_on_success!r} must be true or false")
+        if self.formulation not in FORMULATIONS:
+            raise InvalidSettings(f"formulation = {self.formulation!r} must be one of {FORMULATIONS}")
+        try:
+            self.gait_options()
+        except ValueError as exc:
+            raise InvalidSettings(str(exc)) from exc
         for v in self.prewarm_speeds:
             if not (isinstance(v, (int, float)) and math.isfinite(v)
                     and self.min_speed <= v <= self.max_speed):
@@ -119,9 +142,12 @@ class ServiceSettings:
 
     def gait_options(self):
         """The solver options these settings name (a ``GaitOptions``)."""
-        from bipgait_ros.gait.nlp import GaitOptions
+        from bipgait_ros.gait.nlp import PAPER_FORMULATION, GaitOptions
 
-        return GaitOptions(knots_ds=self.knots_ds, knots_ss=self.knots_ss, max_iter=self.max_iter)
+        quality = {name: getattr(self, name) for name in QUALITY_FIELDS[1:]}
+        if self.formulation == "paper":
+            quality.update(PAPER_FORMULATION)
+        return GaitOptions(knots_ds=self.knots_ds, knots_ss=self.knots_ss, max_iter=self.max_iter, **quality)
 
     def resolved_robot_file(self) -> Path:
         return Path(self.robot_file).expanduser() if self.robot_file else packaged_robot_file()

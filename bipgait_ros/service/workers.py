@@ -90,10 +90,13 @@ def _worker_main(index: int, robot_file: str, options, tasks, conn, cancel,
     results = _Sender(conn)
     try:
         from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
+        from bipgait_ros.gait.seeds import find_seed_table
         from bipgait_ros.gait.solve import GaitSolver
         from bipgait_ros.model.robot import load_robot
 
         solver = GaitSolver(load_robot(robot_file), options)
+        # a speed with no cached neighbour starts from the packaged seed table, if it fits
+        seeds, _ = find_seed_table(solver.robot.source_sha256, options, solver.nlp)
     except BaseException:  # noqa: BLE001 - report whatever stops the set-up
         results.put((index, None, "setup_failed", traceback.format_exc()))
         return
@@ -119,7 +122,7 @@ def _worker_main(index: int, robot_file: str, options, tasks, conn, cancel,
 
         try:
             result = solve_and_verify(solver, speed, warm_start=warm, on_progress=on_progress,
-                                      cancel=cancel)
+                                      cancel=cancel, seeds=seeds)
             results.put((index, task_id, "done", result))
         except GaitFailure as exc:
             results.put((index, task_id, "failed", (exc.reason, str(exc))))

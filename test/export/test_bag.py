@@ -27,7 +27,27 @@ TOPICS = {
     "/bipgait/r_foot_wrench": "geometry_msgs/msg/WrenchStamped",
     "/bipgait/base_odom": "nav_msgs/msg/Odometry",
     "/bipgait/trajectory": "trajectory_msgs/msg/JointTrajectory",
+    "/bipgait/robot_description": "std_msgs/msg/String",
+    "/bipgait/markers": "visualization_msgs/msg/MarkerArray",
+    "/tf": "tf2_msgs/msg/TFMessage",
+    "/tf_static": "tf2_msgs/msg/TFMessage",
 }
+LATCHED = ("/bipgait/trajectory", "/bipgait/robot_description", "/tf_static")
+
+
+def expected_count(topic: str, n_stream: int, rate: float = RATE) -> int:
+    """One message per stream sample; markers with every marker_stride-th; latched once."""
+    from bipgait_ros.export.scene import marker_stride
+
+    if topic in LATCHED:
+        return 1
+    if topic.endswith("/markers"):
+        return -(-n_stream // marker_stride(rate))
+    return n_stream
+
+
+def expected_total(n_stream: int) -> int:
+    return sum(expected_count(t, n_stream) for t in TOPICS)
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +76,7 @@ def test_layout_and_metadata_yaml(bag_path, period):
     assert info["storage_identifier"] == "mcap"
     assert info["relative_file_paths"] == [f"{NAME}_0.mcap"]
     n_stream = int(N_PERIODS * period.period * RATE)
-    assert info["message_count"] == 4 * n_stream + 1
+    assert info["message_count"] == expected_total(n_stream)
     assert info["starting_time"]["nanoseconds_since_epoch"] == START_NS
     last = START_NS + round((n_stream - 1) / RATE * 1e9)
     assert info["duration"]["nanoseconds"] == last - START_NS
@@ -68,9 +88,9 @@ def test_layout_and_metadata_yaml(bag_path, period):
         assert md["serialization_format"] == "cdr"
         assert md["type_description_hash"].startswith("RIHS01_")
         (qos,) = md["offered_qos_profiles"]
-        want = "transient_local" if name.endswith("trajectory") else "volatile"
+        want = "transient_local" if name in LATCHED else "volatile"
         assert qos["durability"] == want and qos["reliability"] == "reliable"
-        assert t["message_count"] == (1 if name.endswith("trajectory") else n_stream)
+        assert t["message_count"] == expected_count(name, n_stream)
     assert info["files"][0]["message_count"] == info["message_count"]
     assert info["custom_data"]["bipgait.step_length_m"] == repr(STEP_LENGTH)
 
@@ -91,7 +111,7 @@ def test_mcap_profile_schemas_and_channels(bag_path):
         assert schemas[TOPICS[ch.topic]].id == ch.schema_id
         qos = yaml.safe_load(ch.metadata["offered_qos_profiles"])
         assert qos[0]["durability"] == (
-            "transient_local" if ch.topic.endswith("trajectory") else "volatile")
+            "transient_local" if ch.topic in LATCHED else "volatile")
         assert ch.metadata["topic_type_hash"].startswith("RIHS01_")
     # The schema text: the installed .msg, then each nested type once, depth first.
     text = schemas["geometry_msgs/msg/WrenchStamped"].data.decode()
@@ -121,15 +141,22 @@ def test_rosbags_reads_topics_counts_stamps_and_values(bag_path, period):
     counts, types, qos, msgs = _rosbags_messages(bag_path)
     n_stream = int(N_PERIODS * period.period * RATE)
     assert types == TOPICS
-    assert counts == {t: (1 if t.endswith("trajectory") else n_stream) for t in TOPICS}
-    assert qos["/bipgait/trajectory"][0].durability == QosDurability.TRANSIENT_LOCAL
+    assert counts == {t: expected_count(t, n_stream) for t in TOPICS}
+    for t in LATCHED:
+        assert qos[t][0].durability == QosDurability.TRANSIENT_LOCAL
     assert qos["/bipgait/joint_states"][0].durability == QosDurability.VOLATILE
-    assert len(msgs) == 4 * n_stream + 1
+    assert qos["/tf"][0].durability == QosDurability.VOLATILE
+    assert len(msgs) == expected_total(n_stream)
 
     by_topic: dict[str, list] = {t: [] for t in TOPICS}
     for topic, ts, msg in msgs:
-        # Log time = header stamp, for every message.
-        assert ts == msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        # Log time = header stamp, for every message (TF and markers: every stamp in it).
+        stamps = ([msg.header.stamp] if hasattr(msg, "header") else
+                  [tf.header.stamp for tf in getattr(msg, "transforms", [])]
+                  + [m.header.stamp for m in getattr(msg, "markers", [])])
+        assert stamps or topic == "/bipgait/robot_description"
+        for stamp in stamps:
+            assert ts == stamp.sec * 1_000_000_000 + stamp.nanosec
         by_topic[topic].append((ts, msg))
     for topic in TOPICS:
         stamps = [ts for ts, _ in by_topic[topic]]
@@ -177,7 +204,7 @@ def test_rosbags_reads_topics_counts_stamps_and_values(bag_path, period):
 def test_rosbags_reads_the_bare_mcap_too(bag_path, period):
     counts, types, _, msgs = _rosbags_messages(bag_path / f"{NAME}_0.mcap")
     assert types == TOPICS
-    assert sum(counts.values()) == len(msgs) == 4 * int(N_PERIODS * period.period * RATE) + 1
+    assert sum(counts.values()) == len(msgs) == expected_total(int(N_PERIODS * period.period * RATE))
 
 
 def test_read_bag_returns_the_same_messages(bag_path):
@@ -194,6 +221,13 @@ def test_read_bag_returns_the_same_messages(bag_path):
             assert m.msg.header.frame_id == ref.header.frame_id
         elif m.topic.endswith("odom"):
             assert m.msg.pose.pose.position.x == ref.pose.pose.position.x
+        elif m.topic in ("/tf", "/tf_static"):
+            assert ([t.child_frame_id for t in m.msg.transforms]
+                    == [t.child_frame_id for t in ref.transforms])
+        elif m.topic.endswith("markers"):
+            assert len(m.msg.markers) == len(ref.markers)
+        elif m.topic.endswith("robot_description"):
+            assert m.msg.data == ref.data
         else:
             assert len(m.msg.points) == len(ref.points)
             assert list(m.msg.points[7].positions) == list(ref.points[7].positions)
@@ -278,3 +312,38 @@ def test_library_layer_does_not_import_rclpy():
     env["PYTHONPATH"] = str(Path(__file__).resolve().parents[2]) + os.pathsep + env.get(
         "PYTHONPATH", "")
     subprocess.run([sys.executable, "-c", code], check=True, env=env)
+
+
+def test_bag_shows_the_robot_alone(bag_path, period):
+    """robot_description is the period's URDF; /tf_static + /tf compose the whole tree of
+    the URDF at every sample, with base_link where the odometry puts it; every markers
+    message has the full layout."""
+    from bipgait_ros.export.scene import MARKERS_PER_MESSAGE
+    from bipgait_ros.export.urdf import robot_tree, urdf_xml
+
+    _, _, _, msgs = _rosbags_messages(bag_path)
+    by_topic: dict[str, list] = {}
+    for topic, _ts, msg in msgs:
+        by_topic.setdefault(topic, []).append(msg)
+    (desc,) = by_topic["/bipgait/robot_description"]
+    assert desc.data == urdf_xml(period.robot)
+    (static,) = by_topic["/tf_static"]
+    parents = {t.child_frame_id: t.header.frame_id for t in static.transforms}
+    frames = set(robot_tree(period.robot).frames)
+    from bipgait_ros.export.scene import marker_stride
+
+    assert len(by_topic["/bipgait/markers"]) == -(-len(by_topic["/tf"]) // marker_stride(RATE))
+    for markers in by_topic["/bipgait/markers"]:
+        assert len(markers.markers) == MARKERS_PER_MESSAGE
+    for tf, odom in zip(by_topic["/tf"], by_topic["/bipgait/base_odom"]):
+        tree = dict(parents)
+        tree.update({t.child_frame_id: t.header.frame_id for t in tf.transforms})
+        assert set(tree) | {"odom"} == frames
+        for frame in tree:                       # every frame reaches odom
+            seen = frame
+            while seen != "odom":
+                seen = tree[seen]
+        (base,) = [t for t in tf.transforms if t.child_frame_id == "base_link"]
+        assert base.transform.translation.x == odom.pose.pose.position.x
+        assert base.transform.translation.z == odom.pose.pose.position.z
+        assert base.transform.rotation.y == odom.pose.pose.orientation.y

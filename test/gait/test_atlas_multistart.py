@@ -18,7 +18,11 @@ def _bipgait(*args, timeout=900):
 @pytest.fixture(scope="module")
 def atlas(tmp_path_factory):
     out = tmp_path_factory.mktemp("atlas")
-    proc = _bipgait("atlas", "--speeds", "1.1:1.3:0.1", "--start-speed", "1.2", "--out", str(out))
+    # The paper's formulation: with the defaults (issue 11) a warm start of this sweep fell
+    # back to a cold solve (all three verified; 2026-12-15, open, docs/RESULTS.md), which
+    # is not what this test checks (that the sweep goes outward with warm starts).
+    proc = _bipgait("atlas", "--speeds", "1.1:1.3:0.1", "--start-speed", "1.2", "--out", str(out),
+                    "--formulation", "paper")
     assert proc.returncode == 0, proc.stderr
     return out, json.loads((out / "atlas.json").read_text())
 

@@ -1,7 +1,7 @@
 """Cold solves at the paper's two speeds through ``bipgait solve`` (issue 4's checks).
 
-Each speed is solved once per session, both in parallel in their own processes; the
-tests then read what the command wrote, as a user would.
+Each speed is solved once per session (the ``solved`` fixture of conftest.py, from the
+cold guess); the tests then read what the command wrote, as a user would.
 """
 import csv
 import json
@@ -14,31 +14,24 @@ import pytest
 import yaml
 
 from bipgait_ros.export.files import SAMPLE_COLUMNS
+from bipgait_ros.gait.nlp import GaitOptions
 from bipgait_ros.gait.verify import TOLERANCES
 from bipgait_ros.model.dynamics import BipedDynamics
 from bipgait_ros.model.robot import load_robot
 from bipgait_ros.service.settings import packaged_robot_file
 
 SPEEDS = (0.4, 1.3)
-FAMILIES = ("unilaterality", "friction", "torque", "joint_bounds", "obstacle", "foot_ground",
-            "closure_drift", "state_jump", "acceleration_jump", "torque_jump", "force_jump", "quadrature")
+PAPER = "paper"
+"""The ``solved`` run (conftest.py) of 0.4 m/s with --formulation paper."""
+FAMILIES = ("unilaterality", "friction", "torque", "joint_bounds", "swing_clearance", "foot_ground",
+            "normal_force", "closure_drift", "state_jump", "acceleration_jump", "torque_jump", "force_jump",
+            "quadrature")
+PAPER_J_04 = 1050.9425891556796
+"""J at 0.4 m/s with the default knots before the gait-quality options (main at c433f25)."""
 
 
 def bipgait(*args):
     return [sys.executable, "-m", "bipgait_ros.cli", *args]
-
-
-@pytest.fixture(scope="session")
-def solved(tmp_path_factory):
-    root = tmp_path_factory.mktemp("solve")
-    procs = {v: subprocess.Popen(bipgait("solve", "--speed", str(v), "--out", str(root / f"v{v}")),
-                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for v in SPEEDS}
-    out = {}
-    for v, proc in procs.items():
-        stdout, stderr = proc.communicate(timeout=1500)
-        out[v] = (proc.returncode, stdout, stderr, root / f"v{v}")
-    return out
 
 
 def read_samples(path: Path):
@@ -49,7 +42,7 @@ def read_samples(path: Path):
     return header, rows
 
 
-@pytest.mark.parametrize("speed", SPEEDS)
+@pytest.mark.parametrize("speed", (0.4, 1.3))
 def test_cold_solve_is_a_verified_optimum(solved, speed):
     code, stdout, stderr, out = solved[speed]
     assert code == 0, stderr
@@ -76,6 +69,54 @@ def test_cold_solve_is_a_verified_optimum(solved, speed):
     assert gait["model_sha256"] == load_robot(packaged_robot_file()).source_sha256
     assert set(gait["peak_torque"]) == {"u4", "u5", "u6", "u7", "u8", "u9"}
     assert 0.2 <= gait["step_length"] <= 1.0 and 0.0 < gait["ds_share"] < 1.0
+
+
+def swing_heights(rows):
+    """Swing heel and toe heights (A9, B9) and tau on the single-support samples."""
+    import casadi as ca
+
+    kin = BipedDynamics(load_robot()).kin
+    q = ca.SX.sym("q", 9)
+    feet = ca.Function("swing", [q], [ca.vertcat(kin.heel(q, 2)[1], kin.toe(q, 2)[1])])
+    ss = rows[:, 1] == 1
+    return np.array(feet.map(int(ss.sum()))(rows[ss, 2:11].T)), rows[ss, 0]
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_defaults_meet_the_gait_quality_constraints(solved, speed):
+    """Clearance outside the windows, no friction/unilaterality violation at all, the DS
+    floor and the force bound, on the 1 kHz samples written by `bipgait solve`."""
+    code, _, stderr, out = solved[speed]
+    assert code == 0, stderr
+    o = GaitOptions()
+    gait = json.loads((out / "gait.json").read_text())
+    header, rows = read_samples(out / "samples.csv")
+    heights, t = swing_heights(rows)
+    tau = (t - gait["t_ds"]) / gait["t_ss"]
+    inside = (tau >= o.clearance_window) & (tau <= 1.0 - o.clearance_window)
+    assert heights[:, inside].min() >= o.clearance_height
+    for family in ("friction", "unilaterality", "normal_force", "swing_clearance"):
+        assert gait["max_violation"][family] == 0.0, family
+    # IPOPT relaxes variable bounds by bound_relax_factor max(1, |bound|) = 1e-8 (s here)
+    assert gait["t_ds"] >= o.min_double_support - 1e-8
+    normal = rows[:, [k for k, c in enumerate(header) if c.startswith("f") and c.endswith("_y")]].sum(axis=1)
+    assert normal.max() <= o.max_normal_force * load_robot().weight
+    assert gait["options"] == o.as_dict()
+
+
+def test_paper_formulation_reproduces_the_former_optimum(solved):
+    """--formulation paper gives back the optimum of the paper's constraints, and it breaks
+    what the defaults impose (why they exist)."""
+    code, stdout, stderr, out = solved[PAPER]
+    assert code == 0, stderr
+    gait = json.loads((out / "gait.json").read_text())
+    assert gait["verified"] and gait["J"] == pytest.approx(PAPER_J_04, rel=1e-6)
+    o = GaitOptions()
+    assert gait["t_ds"] < o.min_double_support and gait["peak_normal_force_ratio"] > o.max_normal_force
+    assert gait["max_violation"]["friction"] > 0.0  # between the NLP's check points, within 2 N
+    header, rows = read_samples(out / "samples.csv")
+    heights, _ = swing_heights(rows)
+    assert heights.min() < 1e-3  # the toe grazes the ground past the obstacle
 
 
 @pytest.mark.parametrize("speed", SPEEDS)
@@ -107,22 +148,31 @@ def test_samples_satisfy_the_equations_of_motion(solved, speed):
             assert np.all(f[4:8] == 0.0)  # the swing foot is in the air
             assert f[2] == 0.0
     assert worst < 1e-5
-    # the velocities and accelerations are the time derivatives of the samples: central
-    # differences inside single support (error O(dt^2) times the third derivative, which
-    # is large in a short double support), judged on each signal's own scale
-    dt = np.diff(t).mean()
-    inner = np.flatnonzero(rows[:, 1] == 1)[5:-5]
+    # the velocities and accelerations are the time derivatives of the samples: inside
+    # single support, each sample-to-sample change is the trapezoidal integral of the
+    # written derivative, judged on each signal's own scale. (Central differences of the
+    # derivative were used until issue 11; their error, dt times the jump of the third
+    # derivative at a spline knot, exceeded 1 % with the clearance profile's 1.3 m/s
+    # optimum, whose swing foot angle reaches 980 rad/s^2. The trapezoid is exact for
+    # the splined coordinates' piecewise-linear accelerations; the hip's follow from
+    # kinematics and are smooth.)
+    ss = np.flatnonzero(rows[:, 1] == 1)[1:]
     for pos, vel in ((slice(2, 11), slice(11, 20)), (slice(11, 20), slice(20, 29))):
-        numeric = np.gradient(rows[:, pos], dt, axis=0)[inner]
-        written = rows[inner, vel]
-        assert np.allclose(numeric, written, atol=0.01 * np.abs(written).max())
+        change = rows[ss[1:], pos] - rows[ss[:-1], pos]
+        integral = 0.5 * np.diff(t[ss])[:, None] * (rows[ss[1:], vel] + rows[ss[:-1], vel])
+        scale = np.abs(rows[ss, vel]).max() * np.diff(t[ss]).max()
+        assert np.abs(change - integral).max() <= 0.01 * scale
 
 
 def test_warm_start_from_an_output_directory(solved, tmp_path):
-    code, _, stderr, out = solved[0.4]
+    # With the paper's formulation: with the defaults the warm start 0.4 -> 0.5 m/s fell
+    # back to a cold solve (2026-12-15; open, see docs/RESULTS.md), which would hide
+    # whether the warm-start path itself works.
+    code, _, stderr, out = solved[PAPER]
     assert code == 0, stderr
     proc = subprocess.run(bipgait("solve", "--speed", "0.5", "--out", str(tmp_path / "v0.5"),
-                                  "--warm-start", str(out)), capture_output=True, text=True, timeout=900)
+                                  "--warm-start", str(out), "--formulation", "paper"),
+                          capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr
     gait = json.loads((tmp_path / "v0.5" / "gait.json").read_text())
     assert "warm start from 0.400" in gait["solver"]["initial_guess"]
@@ -150,3 +200,57 @@ def test_infeasible_request_fails_with_a_reason(tmp_path):
     assert proc.returncode in (4, 5), proc.stderr
     assert "infeasible" in proc.stderr or "solver failure" in proc.stderr
     assert not (tmp_path / "weak" / "gait.json").exists()
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_solves_print_no_progress_through_pipes(solved, speed):
+    """Not a terminal: the solve's output has its messages and no progress line."""
+    code, stdout, stderr, _ = solved[speed]
+    assert code == 0, stderr
+    assert "model set-up" in stderr and "verified optimum" in stdout
+    text = stdout + stderr
+    assert "iteration " not in text and "elapsed" not in text and "\r" not in text
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_solve_writes_a_real_time_animation(solved, speed, tmp_path):
+    """animation.gif: one gait period (two steps) at 25 frames per second, its delays
+    adding up to the period; `bipgait animate DIR` redraws it from the directory."""
+    from bipgait_ros.export.animation import gif_delays
+
+    code, _, stderr, out = solved[speed]
+    assert code == 0, stderr
+    period = 2.0 * json.loads((out / "gait.json").read_text())["step_time"]
+
+    def frames(path):
+        delays = gif_delays(path)
+        return len(delays), sum(delays)
+
+    n, total_ms = frames(out / "animation.gif")
+    centis = round(100 * period)
+    assert n == -(-centis // 4) and total_ms == 10 * centis    # 40 ms frames, 10 ms GIF clock
+    assert abs(total_ms - 1000 * period) <= 5.0
+    again = subprocess.run(bipgait("animate", str(out), "--out", str(tmp_path / "a.gif")),
+                           capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert frames(tmp_path / "a.gif") == (n, total_ms)
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_urdf_kinematics_at_the_solved_gait_match_the_model(solved, speed):
+    """The URDF (parsed by urdf_parser_py) at the joint states and odometry served for a
+    solved gait puts heels, toes, knees and ankles where the model's kinematics do."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "export"))
+    from urdf_fk import check_served_kinematics
+    from urdf_parser_py.urdf import URDF
+
+    from bipgait_ros.export.files import read_result_dir
+    from bipgait_ros.export.ros_convention import ros_period_from_cycle
+    from bipgait_ros.export.urdf import urdf_xml
+
+    code, _, stderr, out = solved[speed]
+    assert code == 0, stderr
+    robot = load_robot()
+    cycle = read_result_dir(out, robot)
+    model = URDF.from_xml_string(urdf_xml(robot).encode())
+    assert check_served_kinematics(model, cycle, ros_period_from_cycle(cycle), every=11) > 20

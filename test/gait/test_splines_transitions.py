@@ -125,9 +125,10 @@ def test_initial_guess_is_kinematically_consistent_and_obeys_the_speed_relation(
         g = np.array(nlp.constraints(z, speed)).ravel()
         lifting = nlp.g_family == "spline_lifting"
         assert np.abs(g[lifting]).max() < 1e-10
-        _, _, t_ds, t_ss, l_s = nlp.spline_data_function(w, speed)
+        _, (t_ds, t_ss), l_rear, l_s = nlp.evaluate_spline_data(w, speed)
+        assert l_rear == l_s  # a cycle's rear foot was placed by a step of its own length
         assert float(l_s) == pytest.approx(speed * (float(t_ds) + float(t_ss)), rel=1e-12)  # eq. (52)
-        geometry = np.isin(nlp.g_family, ["joint_bounds", "obstacle", "foot_ground", "step_length"])
+        geometry = np.isin(nlp.g_family, ["joint_bounds", "swing_clearance", "foot_ground", "step_length"])
         assert np.all(g[geometry] >= nlp.lbg[geometry] - 1e-9)
         assert np.all(g[geometry] <= nlp.ubg[geometry] + 1e-9)
 

@@ -112,10 +112,12 @@ def test_repeated_request_is_served_from_the_cache_faster(gait_04, call_get_gait
 
 
 def test_new_speed_is_warm_started(gait_05, gait_04):
+    """0.5 m/s is a seed-table speed: the table's optimum there is nearer than the cached
+    0.4 m/s gait, so it starts the solve (gait/pipeline.solve_and_verify)."""
     response, seconds = gait_05
     assert response.success, response.message
-    assert response.warm_started and not response.from_cache
-    assert "warm-started from 0.4 m/s" in response.message
+    assert not response.warm_started and not response.from_cache
+    assert "warm-started from the seed table (0.50 m/s)" in response.message
     assert response.step_length == pytest.approx(0.5 * response.step_time, rel=1e-9)
 
 
@@ -129,8 +131,9 @@ def test_bag_reads_back_with_rosbags(gait_04):
     n = math.ceil(period * 200.0 - 1e-6)
     with AnyReader([bag]) as reader:
         topics = {c.topic: c for c in reader.connections}
-        assert set(topics) == {f"{NS}/{t}" for t in ("joint_states", "l_foot_wrench",
-                                                     "r_foot_wrench", "base_odom", "trajectory")}
+        assert set(topics) == {f"{NS}/{t}" for t in (
+            "joint_states", "l_foot_wrench", "r_foot_wrench", "base_odom", "trajectory",
+            "robot_description", "markers")} | {"/tf", "/tf_static"}
         for t in ("joint_states", "l_foot_wrench", "r_foot_wrench", "base_odom"):
             assert topics[f"{NS}/{t}"].msgcount == n
         assert topics[f"{NS}/trajectory"].msgcount == 1
@@ -372,7 +375,7 @@ def test_corrupt_cache_entry_and_unwritable_bag_dir(gait_05, node_factory, ros_n
     assert "not recorded" in r05.message
     r04 = call(0.4)
     assert r04.success and not r04.from_cache, r04.message  # recomputed, not served
-    assert r04.warm_started and r04.bag_path == ""
+    assert "seed table (0.40 m/s)" in r04.message and r04.bag_path == ""
     log = proc.output()
     assert "not served, will recompute" in log and "cannot be created" in log
     assert proc.popen.poll() is None

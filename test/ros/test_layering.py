@@ -1,6 +1,6 @@
 """The layering rule: nothing below the ROS layer imports rclpy (ARCHITECTURE.md).
 
-``bipgait_ros.model``, ``.gait``, ``.export`` and ``.service`` must work where ROS is
+``bipgait_ros.model``, ``.gait``, ``.export``, ``.service``, ``.studies`` and ``.sim`` must work where ROS is
 not installed, and the command line imports rclpy only inside its ROS subcommands.
 """
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-ROS_FREE = ["model", "gait", "export", "service"]
+ROS_FREE = ["model", "gait", "export", "service", "studies", "sim"]
 # Modules a ROS-free layer must not import: rclpy itself and the ROS layer above it.
 FORBIDDEN = ("rclpy", "bipgait_ros.ros")
 

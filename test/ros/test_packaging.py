@@ -49,3 +49,17 @@ def test_params_file_matches_the_node_defaults():
         assert type(value) is type(getattr(defaults, name)), name
     assert params["min_speed"] == 0.1 and params["max_speed"] == 2.0
     assert params["robot_file"] == ""
+
+
+def test_tf2_msgs_is_importable_and_has_jazzy_s_type_hash():
+    """tf2_msgs: a ROS install's, or ours built from its public definition
+    (third_party/tf2_msgs); either way TFMessage's RIHS01 hash is the one Jazzy's own
+    tf2_msgs publishes (as seen in Jazzy systems' topic type hashes), so the bags and the
+    live /tf match a ROS install's."""
+    from tf2_msgs.msg import TF2Error, TFMessage
+
+    from bipgait_ros.export.bag import type_description_hash
+
+    assert TFMessage().transforms == [] and TF2Error.LOOKUP_ERROR == 1
+    assert type_description_hash("tf2_msgs/msg/TFMessage") == (
+        "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087")

@@ -1,0 +1,168 @@
+"""A seed table: verified optima at the atlas speeds, shipped with the package as data.
+
+A first gait at any speed the table spans starts warm from the table (an optimum of it,
+moved to the requested speed as any warm start, with its IPOPT multipliers) instead of
+the cold guess of ``guess.py``; the solve and the 1 kHz verification stay the judge,
+the table only saves iterations. A table belongs to one robot file and one set of
+options: its file name and contents carry the robot file's sha256 and the options'
+hash (:func:`options_sha256`, as the service cache's keys), and a table of another
+robot file or other options is ignored, with a note saying so. Regenerate the packaged
+table after changing ``config/bip.yaml`` or the default options with one command::
+
+    bipgait seeds --out bipgait_ros/data/seeds
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bipgait_ros.gait.nlp import FORMULATION, GaitNLP, GaitOptions
+from bipgait_ros.gait.solve import GaitSolution, SolverReport
+
+FORMAT = "bipgait_ros.seed_table/1"
+SEED_SPEEDS = "0.2:1.6:0.1"
+"""The atlas speeds the packaged table holds, m/s."""
+
+
+def options_sha256(options: GaitOptions) -> str:
+    """Hash of the solver options and of the NLP's formulation (its unknowns' layout)."""
+    data = {**options.as_dict(), "formulation": FORMULATION}
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+
+def table_digest(model_sha256: str, options: GaitOptions) -> str:
+    return hashlib.sha256(f"{model_sha256}|{options_sha256(options)}".encode()).hexdigest()[:16]
+
+
+def packaged_seed_dir() -> Path:
+    """``bipgait_ros/data/seeds`` of this installation."""
+    return Path(__file__).resolve().parents[1] / "data" / "seeds"
+
+
+def table_file_name(model_sha256: str, options: GaitOptions) -> str:
+    return f"seeds_{table_digest(model_sha256, options)}.npz"
+
+
+class SeedTableError(ValueError):
+    """A seed table file that cannot be used (unreadable, or made for something else)."""
+
+
+@dataclass
+class SeedTable:
+    """Optima z (one row per speed) with their IPOPT multipliers and costs."""
+
+    speeds: np.ndarray
+    z: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    J: np.ndarray
+    model_sha256: str
+    options_sha256: str
+    start_speed: float    # where the generating sweep started cold
+
+    def covers(self, speed: float) -> bool:
+        return bool(self.speeds[0] - 1e-9 <= speed <= self.speeds[-1] + 1e-9)
+
+    def warm_start(self, options: GaitOptions, speed: float) -> GaitSolution:
+        """The warm start of a solve at ``speed``: the table's optimum there, or between two
+        table speeds the one on the side the generating sweep came from (it reached this
+        interval from there: the same branch of optima, and fewer iterations than the
+        other neighbour or a blend of both, docs/SOLVER.md).
+        """
+        if not self.covers(speed):
+            raise ValueError(f"{speed} m/s is outside the seed table's "
+                             f"{self.speeds[0]:.2f}-{self.speeds[-1]:.2f} m/s")
+        k = int(np.argmin(np.abs(self.speeds - speed)))  # at a table speed, or around the start
+        if abs(self.speeds[k] - speed) > 1e-9:
+            hi = int(np.clip(np.searchsorted(self.speeds, speed), 1, len(self.speeds) - 1))
+            if self.speeds[hi - 1] >= self.start_speed:    # the sweep went up through here
+                k = hi - 1
+            elif self.speeds[hi] <= self.start_speed:      # and down through here
+                k = hi
+        seed = GaitSolution(float(self.speeds[k]), self.z[k], SolverReport("seed table", "stored", True, 0, 0.0, 0.0),
+                            options, "seed table", lam_x=self.lam_x[k], lam_g=self.lam_g[k])
+        seed.notes["seed_table"] = f"seed table ({self.speeds[k]:.2f} m/s)"
+        return seed
+
+    def save(self, path: Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = {"format": FORMAT, "model_sha256": self.model_sha256, "options_sha256": self.options_sha256,
+                "start_speed": self.start_speed, "regenerate": "bipgait seeds --out DIR"}
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez_compressed(tmp, meta=np.array(json.dumps(meta)), speeds=self.speeds, z=self.z,
+                            lam_x=self.lam_x, lam_g=self.lam_g, J=self.J)
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def load(cls, path: Path) -> "SeedTable":
+        try:
+            with np.load(Path(path), allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                if meta.get("format") != FORMAT:
+                    raise SeedTableError(f"{path}: not a {FORMAT} file")
+                table = cls(*(np.array(data[k], dtype=float) for k in ("speeds", "z", "lam_x", "lam_g", "J")),
+                            model_sha256=meta["model_sha256"], options_sha256=meta["options_sha256"],
+                            start_speed=float(meta["start_speed"]))
+        except SeedTableError:
+            raise
+        except (OSError, ValueError, KeyError) as exc:
+            raise SeedTableError(f"{path}: not a readable seed table ({type(exc).__name__}: {exc})") from exc
+        n = len(table.speeds)
+        if n < 2 or np.any(np.diff(table.speeds) <= 0) or any(
+                len(x) != n for x in (table.z, table.lam_x, table.lam_g, table.J)):
+            raise SeedTableError(f"{path}: needs two or more increasing speeds with one row each")
+        return table
+
+
+def find_seed_table(model_sha256: str, options: GaitOptions, nlp: GaitNLP,
+                    directory: Path | None = None) -> tuple[SeedTable | None, str]:
+    """The table of this robot file and these options in ``directory`` (default: the
+    packaged one), or None; the note says which table is used or why none is.
+    """
+    directory = Path(directory) if directory is not None else packaged_seed_dir()
+    path = directory / table_file_name(model_sha256, options)
+    if not path.is_file():
+        others = sorted(p.name for p in directory.glob("seeds_*.npz")) if directory.is_dir() else []
+        return None, (f"no seed table for this robot file and these options in {directory}"
+                      + (f" (ignored {', '.join(others)}: made for another robot file or other options;"
+                         " regenerate with `bipgait seeds --out DIR`)" if others else "")
+                      + "; first gaits start from the cold guess")
+    try:
+        table = SeedTable.load(path)
+    except SeedTableError as exc:
+        return None, f"seed table ignored: {exc}; first gaits start from the cold guess"
+    if (table.model_sha256, table.options_sha256) != (model_sha256, options_sha256(options)):
+        return None, f"seed table {path.name} ignored: made for another robot file or other options"
+    if table.z.shape[1] != nlp.n_z or table.lam_g.shape[1] != len(nlp.lbg):
+        return None, f"seed table {path.name} ignored: its unknowns do not fit this NLP"
+    return table, (f"seed table {path.name}: {len(table.speeds)} speeds "
+                   f"{table.speeds[0]:.2f}-{table.speeds[-1]:.2f} m/s")
+
+
+def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8,
+                     log=print) -> tuple[SeedTable, list[str]]:
+    """Sweep ``speeds`` as ``bipgait atlas`` does; the verified optima make the table.
+
+    Returns the table and the failures (speeds left out of it).
+    """
+    from bipgait_ros.gait.atlas import sweep
+
+    atlas = sweep(solver, speeds, start_speed, log=log)
+    done = sorted((e for e in atlas.entries if e.result is not None), key=lambda e: e.speed)
+    failures = [f"{e.speed:.3f} m/s: {e.failure}" for e in atlas.entries if e.result is None]
+    if len(done) < 2:
+        raise RuntimeError("fewer than two speeds solved; no seed table: " + "; ".join(failures))
+    sols = [e.result.solution for e in done]
+    table = SeedTable(
+        speeds=np.array([s.speed for s in sols]), z=np.array([s.z for s in sols]),
+        lam_x=np.array([s.lam_x for s in sols]), lam_g=np.array([s.lam_g for s in sols]),
+        J=np.array([e.result.cycle.figures["J"] for e in done]),
+        model_sha256=solver.robot.source_sha256, options_sha256=options_sha256(solver.options),
+        start_speed=float(start_speed))
+    return table, failures

@@ -1,0 +1,320 @@
+"""A walk: a sequence of verified steps, and the planner that builds it from speed commands.
+
+A :class:`Walk` is what is streamed, recorded and replayed: steps (``steps.Step``: start,
+cycle, transition, stop), each with its boundary states. Appending checks the junction
+with the last step (state, acceleration, torque and foot-wrench jumps within the
+verification tolerances of ``verify.TOLERANCES``) and never changes a step already in
+the walk, so what has been streamed stays valid.
+
+:class:`WalkPlanner` turns speed commands into steps. Cycles come from a cache of
+verified cycles (warm-started from the nearest speed solved); transitions are solved
+between cycle speeds on a grid (``speed_resolution``), from the mean of their two cycles,
+and cached under (kind, from speed, to speed, model hash, options). Where one transition cannot bridge A and B (it fails, or the
+change exceeds ``max_speed_change``) the planner chains transitions through intermediate
+grid speeds; a start (from rest) or stop (to rest) is made at the nearest speed from which
+it is feasible, reached by transitions.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bipgait_ros.gait.nlp import GaitOptions
+from bipgait_ros.gait.pipeline import GaitFailure, GaitResult, solve_and_verify
+from bipgait_ros.gait.steps import BoundaryState, Step, StepSolvers, solve_start, solve_stop, solve_transition
+from bipgait_ros.gait.verify import TOLERANCES
+
+JUNCTION_FAMILIES = ("state_jump", "acceleration_jump", "torque_jump", "force_jump")
+
+
+class WalkError(ValueError):
+    """A step that does not continue the walk (a junction beyond tolerance, a wrong kind)."""
+
+
+def _foot_wrenches(state: BoundaryState, sole_length: float) -> np.ndarray:
+    """Per foot (net x force, net y force, moment about the heel), from the 8 force
+    columns and the foot angles q6 (leg 1), q9 (leg 2)."""
+    out = []
+    for leg, angle in ((0, state.q[5]), (1, state.q[8])):
+        hx, hy, tx, ty = state.forces[4 * leg: 4 * leg + 4]
+        out += [hx + tx, hy + ty, sole_length * (math.cos(angle) * ty - math.sin(angle) * tx)]
+    return np.array(out)
+
+
+def junction_mismatch(before: Step, after: Step) -> dict:
+    """Jumps between the end of ``before`` (in the next frame) and the start of ``after``."""
+    a, b = before.exit, after.entry
+    l_f = before.robot.foot_geometry.sole_length
+    return {
+        "state_jump": float(max(np.abs(a.q - b.q).max(), np.abs(a.dq - b.dq).max())),
+        "acceleration_jump": float(np.abs(a.ddq - b.ddq).max()),
+        "torque_jump": float(np.abs(a.u - b.u).max()),
+        "force_jump": float(np.abs(_foot_wrenches(a, l_f) - _foot_wrenches(b, l_f)).max()),
+        "rear_step_length": float(abs(before.step_length - after.entry.l_rear)),
+    }
+
+
+def junction_failures(mismatch: dict) -> list[str]:
+    out = [f"{k}: {mismatch[k]:.3g} > {TOLERANCES[k][0]:.3g} {TOLERANCES[k][1]}"
+           for k in JUNCTION_FAMILIES if mismatch[k] > TOLERANCES[k][0]]
+    if mismatch["rear_step_length"] > TOLERANCES["step_length"][0]:
+        out.append(f"the step starts with a rear foot placed by a {mismatch['rear_step_length']:.3g} m "
+                   "different step length")
+    return out
+
+
+@dataclass
+class Walk:
+    """Verified steps in order; append-only."""
+
+    steps: list = field(default_factory=list)
+    junctions: list = field(default_factory=list)  # mismatch dicts, junction k between steps k and k+1
+
+    def append(self, step: Step) -> None:
+        """Add a verified step; :class:`WalkError` if it does not continue the walk."""
+        if not step.verification.get("passed", False):
+            raise WalkError(f"the {step.kind} step failed its own verification: {step.verification['failures']}")
+        if self.steps:
+            if self.steps[-1].kind == "stop" and step.kind != "start":
+                raise WalkError(f"after a stop the walk continues with a start step, not a {step.kind} step")
+            mismatch = junction_mismatch(self.steps[-1], step)
+            failures = junction_failures(mismatch)
+            if failures:
+                raise WalkError(f"step {len(self.steps)} ({step.kind}) does not continue step "
+                                f"{len(self.steps) - 1} ({self.steps[-1].kind}): " + "; ".join(failures))
+            self.junctions.append(mismatch)
+        elif step.kind not in ("start", "cycle"):
+            raise WalkError(f"a walk begins with a start or cycle step, not a {step.kind} step")
+        self.steps.append(step)
+
+    def extend(self, steps) -> None:
+        """Append all of ``steps`` or none (a failed junction leaves the walk as it was)."""
+        trial = Walk(list(self.steps), list(self.junctions))
+        for step in steps:
+            trial.append(step)
+        self.steps, self.junctions = trial.steps, trial.junctions
+
+    @property
+    def start_times(self) -> np.ndarray:
+        """Walk time at which each step starts (s)."""
+        return np.concatenate([[0.0], np.cumsum([s.step_time for s in self.steps])])[:-1]
+
+    @property
+    def x_offsets(self) -> np.ndarray:
+        """World x of each step's frame origin (its front heel at (i)): the sum of the
+        lengths of the steps before."""
+        return np.concatenate([[0.0], np.cumsum([s.step_length for s in self.steps])])[:-1]
+
+    @property
+    def duration(self) -> float:
+        return float(sum(s.step_time for s in self.steps))
+
+    def verify(self) -> dict:
+        """Every step's own verification and every junction, re-checked."""
+        failures = []
+        for k, step in enumerate(self.steps):
+            if not step.verification["passed"]:
+                failures.append(f"step {k} ({step.kind}): " + "; ".join(step.verification["failures"]))
+        worst = {name: 0.0 for name in JUNCTION_FAMILIES}
+        for k in range(len(self.steps) - 1):
+            mismatch = junction_mismatch(self.steps[k], self.steps[k + 1])
+            failures += [f"junction {k}/{k + 1}: {f}" for f in junction_failures(mismatch)]
+            for name in JUNCTION_FAMILIES:
+                worst[name] = max(worst[name], mismatch[name])
+        return {"passed": not failures, "failures": failures, "worst_junction": worst,
+                "steps": len(self.steps)}
+
+    def summary(self) -> list[dict]:
+        """walk.json's per-step rows."""
+        rows = []
+        for k, step in enumerate(self.steps):
+            f = step.figures
+            rows.append({
+                "index": k, "kind": step.kind, "from_speed": step.from_speed, "to_speed": step.to_speed,
+                "mean_speed": f["speed"], "step_length": step.step_length, "start_time": float(self.start_times[k]),
+                "durations": list(step.durations), "step_time": step.step_time, "J": f["J"],
+                "energy": f["energy_per_step"], "verified": bool(step.verification["passed"]),
+                "worst_violation": {"family": step.verification["worst_family"],
+                                    "fraction_of_tolerance": step.verification["worst_fraction"]},
+                "junction_before": self.junctions[k - 1] if k > 0 else None,
+                "solver": {"status": step.solution.report.status, "iterations": step.solution.report.iterations,
+                           "solve_time_s": step.solution.report.solve_time_s,
+                           "initial_guess": step.solution.initial_guess},
+            })
+        return rows
+
+
+def _grid(speed: float, resolution: float) -> float:
+    return round(round(speed / resolution) * resolution, 6)
+
+
+class WalkPlanner:
+    """Steps from speed commands, with caches of cycles and transitions.
+
+    ``min_speed``/``max_speed``: the commandable range; ``speed_resolution``: the grid
+    on which cycles are solved (commands are rounded to it); ``max_speed_change``: the
+    largest speed change one transition step is asked to make (larger changes are chained;
+    a failed transition is split in two as well).
+    """
+
+    def __init__(self, solvers: StepSolvers, min_speed: float = 0.2, max_speed: float = 1.6,
+                 speed_resolution: float = 0.1, max_speed_change: float = 0.2, log=lambda msg: None):
+        self.solvers = solvers
+        self.min_speed, self.max_speed = min_speed, max_speed
+        self.resolution, self.max_change = speed_resolution, max_speed_change
+        self.log = log
+        self.cycles: dict[float, GaitResult] = {}
+        self.transitions: dict[tuple, Step] = {}
+        self.failed: dict[tuple, str] = {}
+
+    # -- caches ---------------------------------------------------------------------------
+    def key(self, kind: str, from_speed: float, to_speed: float) -> tuple:
+        """Cache key of a step: (kind, from, to, model hash, options)."""
+        options: GaitOptions = self.solvers.options
+        return (kind, from_speed, to_speed, self.solvers.robot.source_sha256, tuple(sorted(options.as_dict().items())))
+
+    def check_speed(self, speed: float) -> float:
+        """A commanded speed on the grid, or ValueError saying what is valid (0 = stop)."""
+        if not isinstance(speed, (int, float)) or not math.isfinite(speed):
+            raise ValueError(f"speed must be a finite number in m/s, got {speed!r}")
+        if speed == 0.0:
+            return 0.0
+        if not self.min_speed <= speed <= self.max_speed:
+            raise ValueError(f"speed {speed} m/s is out of range: give 0 (stop) or a speed in "
+                             f"[{self.min_speed}, {self.max_speed}] m/s")
+        return _grid(speed, self.resolution)
+
+    def cycle(self, speed: float) -> GaitResult:
+        if speed not in self.cycles:
+            near = min(self.cycles, key=lambda v: abs(v - speed)) if self.cycles else None
+            self.log(f"cycle {speed:.2f} m/s" + (f" (warm from {near:.2f})" if near is not None else " (cold)"))
+            self.cycles[speed] = solve_and_verify(self.solvers.cycle, speed,
+                                                  warm_start=self.cycles[near].solution if near is not None else None)
+        return self.cycles[speed]
+
+    def _cached(self, kind: str, a: float, b: float, solve) -> Step:
+        key = self.key(kind, a, b)
+        if key in self.failed:
+            raise GaitFailure("infeasible", self.failed[key])
+        if key not in self.transitions:
+            # Start and stop steps warm-start from the cached step of the same kind nearest
+            # in speeds (their guesses from the cycles are poor). Transitions do not: from
+            # the mean of their two cycles 0.4 -> 0.5 m/s took 78 iterations, warm from the
+            # 0.5 -> 0.6 optimum and its multipliers 251 (docs/WALKING.md).
+            same = [s for k, s in self.transitions.items() if k[0] == kind and kind != "transition"]
+            warm = min(same, key=lambda s: abs(s.from_speed - a) + abs(s.to_speed - b)) if same else None
+            self.log(f"{kind} {a:.2f} -> {b:.2f} m/s" + (" (warm)" if warm else ""))
+            try:
+                try:
+                    self.transitions[key] = solve(warm)
+                except GaitFailure:
+                    if warm is None:
+                        raise
+                    self.transitions[key] = solve(None)  # a neighbour's optimum is only a convenience
+            except GaitFailure as exc:
+                self.failed[key] = str(exc)
+                raise
+        return self.transitions[key]
+
+    def transition(self, a: float, b: float) -> Step:
+        return self._cached("transition", a, b,
+                            lambda warm: solve_transition(self.solvers, self.cycle(a), self.cycle(b), warm))
+
+    def start(self, b: float) -> Step:
+        return self._cached("start", 0.0, b, lambda warm: solve_start(self.solvers, self.cycle(b), warm))
+
+    def stop(self, a: float) -> Step:
+        return self._cached("stop", a, 0.0, lambda warm: solve_stop(self.solvers, self.cycle(a), warm))
+
+    def cycle_step(self, speed: float) -> Step:
+        return Step.from_cycle(self.cycle(speed))
+
+    # -- routes ---------------------------------------------------------------------------
+    def bridge(self, a: float, b: float) -> list[Step]:
+        """Transition steps from cycle speed a to b: one if it is feasible and within
+        ``max_speed_change``, else a chain through the grid speed in the middle."""
+        if a == b:
+            return []
+        if abs(b - a) <= self.max_change + 1e-9:
+            try:
+                return [self.transition(a, b)]
+            except GaitFailure as exc:
+                if abs(b - a) <= self.resolution + 1e-9:
+                    raise GaitFailure(exc.reason, f"no transition {a:.2f} -> {b:.2f} m/s, one grid step "
+                                      f"apart: {exc}") from exc
+                self.log(f"transition {a:.2f} -> {b:.2f} m/s not feasible; chaining")
+        middle = _grid(0.5 * (a + b), self.resolution)
+        if middle in (a, b):
+            middle = _grid(a + math.copysign(self.resolution, b - a), self.resolution)
+        return self.bridge(a, middle) + self.bridge(middle, b)
+
+    def start_to(self, b: float) -> list[Step]:
+        """From rest to cycle speed b: a start into the fastest speed <= b it can reach, then transitions."""
+        v = b
+        while True:
+            try:
+                return [self.start(v)] + self.bridge(v, b)
+            except GaitFailure as exc:
+                lower = _grid(v - self.resolution, self.resolution)
+                if lower < self.min_speed - 1e-9:
+                    raise GaitFailure(exc.reason, f"no start step into any speed up to {b:.2f} m/s: {exc}") from exc
+                v = lower
+
+    def stop_from(self, a: float) -> list[Step]:
+        """From cycle speed a to rest: transitions down to the fastest speed <= a from which
+        a stop is feasible, then the stop."""
+        v = a
+        while True:
+            try:
+                stop = self.stop(v)
+                return self.bridge(a, v) + [stop]
+            except GaitFailure as exc:
+                lower = _grid(v - self.resolution, self.resolution)
+                if lower < self.min_speed - 1e-9:
+                    raise GaitFailure(exc.reason, f"no stop step from any speed up to {a:.2f} m/s: {exc}") from exc
+                v = lower
+
+
+def parse_plan(spec: str) -> list[tuple[int, float]]:
+    """'0:0.4,3:0.8,12:0' -> [(0, 0.4), (3, 0.8), (12, 0.0)]: at step index k, command v."""
+    plan = []
+    for item in spec.split(","):
+        try:
+            k, v = item.split(":")
+            plan.append((int(k), float(v)))
+        except ValueError:
+            raise ValueError(f"plan item {item!r}: give STEP:SPEED, e.g. 0:0.4,3:0.8,12:0") from None
+    indices = [k for k, _ in plan]
+    if not plan or indices[0] != 0 or any(b <= a for a, b in zip(indices, indices[1:])):
+        raise ValueError("a plan starts at step 0 and its step indices increase: e.g. 0:0.4,3:0.8,12:0")
+    if plan[0][1] == 0.0:
+        raise ValueError("a walk starts from rest: the command at step 0 must be a speed > 0")
+    if plan[-1][1] != 0.0:
+        raise ValueError("a plan ends with a stop (speed 0), e.g. ...,12:0")
+    return plan
+
+
+def plan_walk(planner: WalkPlanner, plan: list[tuple[int, float]]) -> Walk:
+    """The walk a plan commands, from rest: at step index k the command v takes effect
+    (the steps a command needs, e.g. a chain of transitions, run on from there; a later
+    command takes over at the first step boundary at or after its index)."""
+    commands = [(k, planner.check_speed(v)) for k, v in plan]
+    walk = Walk()
+    speed = 0.0  # the cycle speed at the end of the walk so far; 0 = at rest
+    for n, (k, target) in enumerate(commands):
+        until = commands[n + 1][0] if n + 1 < len(commands) else None
+        if target == speed:
+            route = []
+        elif speed == 0.0:
+            route = planner.start_to(target)
+        elif target == 0.0:
+            route = planner.stop_from(speed)
+        else:
+            route = planner.bridge(speed, target)
+        walk.extend(route)
+        speed = target
+        while until is not None and len(walk.steps) < until and speed != 0.0:  # walk on in this gait
+            walk.append(planner.cycle_step(speed))
+    return walk

@@ -1,0 +1,242 @@
+"""Walks (issue 10): transition steps between cycles, junction continuity, refusals.
+
+One session fixture solves the cycles at 0.4 and 0.5 m/s and the transition between
+them (a few tens of seconds); the tests read those results.
+"""
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, STOP_STEP, GaitNLP
+from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
+from bipgait_ros.gait.phases import Phases
+from bipgait_ros.gait.steps import BoundaryState, Step, StepSolvers, rest_stance, solve_transition
+from bipgait_ros.gait.transitions import SWAP
+from bipgait_ros.gait.verify import TOLERANCES
+from bipgait_ros.gait.walk import JUNCTION_FAMILIES, Walk, WalkError, WalkPlanner, parse_plan
+from bipgait_ros.model.dynamics import BipedDynamics
+from bipgait_ros.model.robot import load_robot
+
+
+@pytest.fixture(scope="module")
+def solved():
+    robot = load_robot()
+    solvers = StepSolvers(robot)
+    a = solve_and_verify(solvers.cycle, 0.4)
+    b = solve_and_verify(solvers.cycle, 0.5, warm_start=a.solution)
+    return solvers, a, b, solve_transition(solvers, a, b)
+
+
+def test_step_kinds_share_the_cycle_layout_and_differ_only_at_their_ends():
+    robot = load_robot()
+    cycle, bounded, stop = (GaitNLP(robot, kind=k) for k in (CYCLE_STEP, BOUNDED_STEP, STOP_STEP))
+    assert cycle.slices["x_b"] == slice(2, 16) and cycle.n_p == 1  # FORMULATION 2 unchanged
+    assert bounded.phase_keys == ("double_support", "single_support")
+    assert stop.phase_keys == ("double_support", "single_support", "double_support_2")
+    for nlp in (cycle, bounded, stop):  # every kind carries every path-constraint family
+        for family in ("unilaterality", "friction", "torque", "joint_bounds", "obstacle", "foot_ground",
+                       "acceleration_continuity", "switch_forces"):
+            assert np.any(nlp.g_family == family), (nlp.kind.name, family)
+    # the given ends replace the periodic junction: 5 DS + 6 SS accelerations, no heel force at (i)
+    assert (bounded.g_family == "acceleration_continuity").sum() == 7 + 5 + 6
+    assert (bounded.g_family == "switch_forces").sum() == 2
+    assert (cycle.g_family == "switch_forces").sum() == 4
+
+
+def test_transition_is_verified_and_has_the_next_gaits_step_length(solved):
+    _, a, b, tr = solved
+    assert tr.kind == "transition" and tr.verification["passed"], tr.verification["failures"]
+    assert tr.step_length == pytest.approx(b.cycle.step_length, abs=1e-12)
+    assert tr.entry.l_rear == pytest.approx(a.cycle.step_length, abs=1e-12)
+    # its own durations are free: the mean speed lies between the two gaits' (or near)
+    assert 0.3 < tr.figures["speed"] < 0.6
+
+
+def test_walk_of_cycle_transition_cycle_is_continuous_at_every_junction(solved):
+    _, a, b, tr = solved
+    walk = Walk()
+    walk.extend([Step.from_cycle(a), Step.from_cycle(a), tr, Step.from_cycle(b)])
+    check = walk.verify()
+    assert check["passed"], check["failures"]
+    for mismatch in walk.junctions:
+        for family in JUNCTION_FAMILIES:
+            assert mismatch[family] <= TOLERANCES[family][0]
+    # the walk's odometry advances by each step's own length
+    assert walk.x_offsets[-1] == pytest.approx(2 * a.cycle.step_length + tr.step_length)
+
+
+def test_a_gait_change_without_a_transition_is_refused_and_leaves_the_walk_unchanged(solved):
+    _, a, b, tr = solved
+    walk = Walk()
+    walk.append(Step.from_cycle(a))
+    with pytest.raises(WalkError, match="does not continue"):
+        walk.extend([tr, Step.from_cycle(a)])  # after the transition comes gait B, not A
+    assert len(walk.steps) == 1 and not walk.junctions
+    with pytest.raises(WalkError, match="does not continue"):
+        walk.append(Step.from_cycle(b))
+    with pytest.raises(WalkError, match="begins with"):
+        Walk().append(tr)
+
+
+def test_transition_samples_obey_the_equations_of_motion(solved):
+    """Eq. (12) at the 1 kHz samples with the written torques and forces, as for cycles."""
+    tr = solved[3]
+    dyn = BipedDynamics(load_robot())
+    kin = dyn.kin
+    q_s = ca.SX.sym("q", 9)
+    jac = ca.Function("contact_jacobians", [q_s], [ca.jacobian(p, q_s) for p in (
+        kin.heel(q_s, 1), kin.toe(q_s, 1), kin.heel(q_s, 2), kin.toe(q_s, 2))])
+    worst = 0.0
+    for k in range(0, len(tr.t), 5):
+        q, dq, ddq, u, f = tr.q[k], tr.dq[k], tr.ddq[k], tr.u[k], tr.forces[k]
+        b = np.array(dyn.bias(q, dq, ddq)).ravel()
+        j_h1, j_t1, j_h2, j_t2 = (np.array(j) for j in jac(q))
+        generalised = dyn.D @ u + j_h1.T @ f[0:2] + j_t1.T @ f[2:4] + j_h2.T @ f[4:6] + j_t2.T @ f[6:8]
+        worst = max(worst, np.abs(b - generalised).max() / (1.0 + np.abs(b).max()))
+    assert worst < 1e-5
+    dt = np.diff(tr.t).mean()
+    inner = np.flatnonzero(tr.phase == 1)[5:-5]
+    for pos, vel in ((tr.q, tr.dq), (tr.dq, tr.ddq)):
+        numeric = np.gradient(pos, dt, axis=0)[inner]
+        assert np.allclose(numeric, vel[inner], atol=0.01 * np.abs(vel[inner]).max())
+
+
+def test_boundary_state_after_a_step_is_the_next_frame():
+    class Samples:
+        q = np.arange(18.0).reshape(2, 9)
+        dq = ddq = q
+        u = np.arange(12.0).reshape(2, 6)
+        forces = np.arange(16.0).reshape(2, 8)
+    state = BoundaryState.after(Samples, 0.5)
+    assert state.q[0] == pytest.approx(9.0 - 0.5) and list(state.q[3:6]) == list(Samples.q[1][[6, 7, 8]])
+    assert list(state.dq) == list(Samples.q[1][list(SWAP)]) and state.l_rear == 0.5
+    assert list(state.u) == [9.0, 10.0, 11.0, 6.0, 7.0, 8.0]
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("0:0.4,3:0.8", "ends with a stop"),
+    ("0:0,3:0.8,5:0", "from rest"),
+    ("1:0.4,3:0", "starts at step 0"),
+    ("0:0.4,3:0.8,2:0", "increase"),
+    ("0:fast,3:0", "STEP:SPEED"),
+])
+def test_bad_plans_are_refused_with_what_is_valid(spec, message):
+    with pytest.raises(ValueError, match=message):
+        parse_plan(spec)
+
+
+def test_speed_commands_are_checked(solved):
+    planner = WalkPlanner(solved[0], min_speed=0.2, max_speed=1.6)
+    assert planner.check_speed(0.0) == 0.0 and planner.check_speed(0.43) == 0.4
+    for bad in (math.nan, math.inf, 2.0, 0.1, -0.4):
+        with pytest.raises(ValueError, match="m/s"):
+            planner.check_speed(bad)
+
+
+def test_rest_stance_is_static_with_both_feet_flat_side_by_side():
+    robot = load_robot()
+    dyn = BipedDynamics(robot)
+    rest = rest_stance(Phases(dyn))
+    kin = dyn.kin
+    assert rest.l_rear == 0.0 and not rest.dq.any() and not rest.ddq.any()
+    assert rest.q[5] == 0.0 and rest.q[8] == 0.0  # both feet flat
+    heel1, toe2 = (np.array(ca.DM(p)).ravel() for p in (kin.heel(rest.q, 1), kin.toe(rest.q, 2)))
+    assert np.allclose(heel1, [0.0, 0.0], atol=1e-12)
+    assert np.allclose(toe2, [robot.foot_geometry.sole_length, 0.0], atol=1e-9)  # side by side
+    # static equilibrium of eq. (12) with the stance's torques and forces
+    q_s = ca.SX.sym("q", 9)
+    j_h1 = np.array(ca.Function("j", [q_s], [ca.jacobian(kin.heel(q_s, 1), q_s)])(rest.q))
+    j_t2 = np.array(ca.Function("j", [q_s], [ca.jacobian(kin.toe(q_s, 2), q_s)])(rest.q))
+    b = np.array(dyn.bias(rest.q, rest.dq, rest.ddq)).ravel()
+    generalised = dyn.D @ rest.u + j_h1.T @ rest.forces[0:2] + j_t2.T @ rest.forces[6:8]
+    assert np.abs(b - generalised).max() < 1e-6 * (1.0 + np.abs(b).max())
+    assert rest.forces[1] > 0.05 * robot.weight * 0.99 and rest.forces[7] > 0.05 * robot.weight * 0.99
+    knees = (rest.q[4] - rest.q[3], rest.q[7] - rest.q[6])
+    assert max(knees) <= -0.2 + 1e-6
+
+
+def test_walk_exports_one_continuous_ros_stream_and_bag(solved, tmp_path):
+    """The ROS export of a walk: stamps increase, odometry advances by each step's own
+    length without a jump, legs alternate, and the non-looping bag reads back."""
+    from bipgait_ros.export.bag import read_bag, write_gait_bag
+    from bipgait_ros.export.ros_convention import ros_period_from_walk
+
+    _, a, b, tr = solved
+    walk = Walk()
+    walk.extend([Step.from_cycle(a), Step.from_cycle(a), tr, Step.from_cycle(b)])
+    period = ros_period_from_walk(walk.steps, walk.x_offsets)
+    assert np.all(np.diff(period.t) > 0) and period.t[-1] == pytest.approx(walk.duration)
+    dt = np.diff(period.t)
+    dx = np.diff(period.base_pose[:, 0])
+    assert np.all(np.abs(dx) <= 1.01 * np.abs(period.base_rate[:, 0]).max() * dt + 1e-9)  # no odometry jump
+    for values, rates in ((period.position, period.velocity), (period.velocity, period.acceleration)):
+        jumps = np.abs(np.diff(values, axis=0)).max(axis=0)  # what the derivatives allow over one sample
+        assert np.all(jumps <= 1.05 * np.abs(rates).max(axis=0) * dt.max() + 1e-6)
+    # efforts: across a junction no larger a change than between samples inside the steps
+    junction_samples = np.cumsum([len(s.t) - 1 for s in walk.steps])[:-1]
+    effort_steps = np.abs(np.diff(period.effort, axis=0)).max(axis=1)
+    around = np.concatenate([junction_samples - 1, junction_samples])
+    inside = np.delete(effort_steps, around)
+    assert effort_steps[around].max() <= inside.max()
+    # the right leg is the stance leg in even steps, the left in odd ones
+    mid = [np.searchsorted(period.t, t0 + 0.5 * s.step_time) for t0, s in zip(walk.start_times, walk.steps)]
+    assert [bool(period.r_contact[i]) for i in mid] == [True, False, True, False]
+    bag = write_gait_bag(period, tmp_path, "walk_bag", rate_hz=200.0, start_time_ns=10**9, loop=False)
+    stamps = [m.log_time_ns for m in read_bag(bag, topics=["/bipgait/base_odom"])]
+    assert np.all(np.diff(stamps) > 0)
+    assert stamps[-1] - stamps[0] == pytest.approx(walk.duration * 1e9, abs=1e3)
+    odom = [m.msg.pose.pose.position.x for m in read_bag(bag, topics=["/bipgait/base_odom"])]
+    assert odom[-1] == pytest.approx(period.base_pose[-1, 0], abs=1e-9)
+
+
+@pytest.mark.parametrize("plan, message", [
+    ("0:0.4,3:0.8", "ends with a stop"),
+    ("0:2.5,3:0", "out of range"),
+    ("0:nan,3:0", "finite"),
+])
+def test_bipgait_walk_refuses_bad_plans_before_solving(plan, message, tmp_path):
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "bipgait_ros.cli", "walk", "--plan", plan, "--out", str(tmp_path / "w")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+    assert not (tmp_path / "w").exists()  # nothing written
+
+
+class _RoutePlanner(WalkPlanner):
+    """The planner's routing with stand-in steps: one transition bridges at most 0.2 m/s,
+    starts reach at most 0.5 m/s, stops leave from at most 0.6 m/s."""
+
+    def __init__(self):
+        super().__init__(solvers=None, max_speed_change=0.4)
+
+    def transition(self, a, b):
+        if abs(b - a) > 0.2 + 1e-9:
+            raise GaitFailure("infeasible", f"{a} -> {b} too far")
+        return ("transition", a, b)
+
+    def start(self, b):
+        if b > 0.5 + 1e-9:
+            raise GaitFailure("infeasible", "too fast from rest")
+        return ("start", 0.0, b)
+
+    def stop(self, a):
+        if a > 0.6 + 1e-9:
+            raise GaitFailure("infeasible", "too fast to stop")
+        return ("stop", a, 0.0)
+
+
+def test_large_speed_changes_are_chained_through_intermediate_speeds():
+    planner = _RoutePlanner()
+    for a, b in ((0.4, 1.3), (1.3, 0.4), (0.8, 0.9)):
+        route = planner.bridge(a, b)
+        assert route[0][1] == a and route[-1][2] == b
+        assert all(x[2] == y[1] for x, y in zip(route, route[1:]))  # contiguous
+        assert all(abs(t[2] - t[1]) <= 0.2 + 1e-9 for t in route)
+    start = planner.start_to(1.0)
+    assert start[0] == ("start", 0.0, 0.5) and start[-1][2] == 1.0
+    stop = planner.stop_from(1.3)
+    assert stop[-1] == ("stop", 0.6, 0.0) and stop[0][1] == 1.3
