@@ -197,15 +197,6 @@ def run_solve(args: argparse.Namespace) -> int:
         if getattr(args, name) < 3:
             return fail("out_of_range", f"--{name.replace('_', '-')} {getattr(args, name)}: "
                         "each phase needs at least 3 knots")
-    out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        if not os.access(out, os.W_OK | os.X_OK):
-            raise PermissionError(f"[Errno 13] Permission denied: '{out}'")
-    except OSError as exc:
-        print(f"bipgait solve: cannot use the output directory {out}: "
-              f"{exc.strerror or exc}", file=sys.stderr)
-        return EXIT_USAGE
     try:
         robot = load_robot(args.robot or packaged_robot_file())
     except (OSError, RobotConfigError) as exc:
@@ -223,6 +214,16 @@ def run_solve(args: argparse.Namespace) -> int:
         except SolutionFileError as exc:
             print(f"bipgait solve: cannot warm-start: {exc}", file=sys.stderr)
             return EXIT_USAGE
+    # created only once every argument is known good: a refusal leaves nothing behind
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        if not os.access(out, os.W_OK | os.X_OK):
+            raise PermissionError(f"[Errno 13] Permission denied: '{out}'")
+    except OSError as exc:
+        print(f"bipgait solve: cannot use the output directory {out}: "
+              f"{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_USAGE
     if args.multistart:
         from bipgait_ros.gait.multistart import guess_grid, multistart, spread
 

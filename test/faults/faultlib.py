@@ -48,8 +48,10 @@ class Clients:
 
         return self.call(GetGait, service, GetGait.Request(speed=float(speed), **kw), timeout)
 
-    def collect(self, msg_type, topic: str, seconds: float):
-        """[(arrival time, message)] received on ``topic`` over ``seconds``."""
+    def collect(self, msg_type, topic: str, seconds: float, match_timeout: float = 30.0):
+        """[(arrival time, message)] received on ``topic`` over ``seconds``, counted from
+        when the subscription is matched with a publisher (discovery of a new reader
+        took seconds on a loaded machine with 100 other endpoints in the process)."""
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
         got = []
@@ -57,6 +59,10 @@ class Clients:
             msg_type, topic, lambda m: got.append((time.monotonic(), m)),
             QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
         try:
+            deadline = time.monotonic() + match_timeout
+            while sub.get_publisher_count() == 0 and time.monotonic() < deadline:
+                time.sleep(0.02)
+            got.clear()
             time.sleep(seconds)
         finally:
             self.node.destroy_subscription(sub)

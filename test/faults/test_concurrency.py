@@ -40,11 +40,15 @@ def test_a_burst_from_one_client_is_answered_in_full(fault_node, clients):
 
 def test_fifty_clients_five_requests_each(fault_node, clients):
     """50 clients x 5 requests in flight at once (250): cached, new and invalid speeds.
-    All answered, each new speed solved exactly once, the stream at 200 Hz afterwards."""
+    All answered, each new speed solved exactly once, the stream at 200 Hz afterwards.
+    The new speeds are seed-table speeds (0-1 IPOPT iterations from the table's optimum):
+    what is under test is the node's concurrency, and warm starts 0.02-0.03 m/s away took
+    from 19 to several hundred iterations with the gait-quality defaults (docs/SOLVER.md),
+    which made this test wait on the solver, not on the node."""
     from bipgait_interfaces.srv import GetGait
 
     proc = fault_node("bipgait_fifty")
-    new = [0.42, 0.47, 0.52]
+    new = [0.6, 0.7, 0.3]
     plan, futures = [], []
     cl = [clients.client(GetGait, "/bipgait_fifty/get_gait") for _ in range(50)]
     for i, client in enumerate(cl):
@@ -67,9 +71,9 @@ def test_fifty_clients_five_requests_each(fault_node, clients):
         assert log.count(f"solving {v:.3f} m/s") == 1, f"{v} solved {log.count(f'solving {v:.3f} m/s')} times"
         assert len(by_speed[v]) == 1  # every client of a speed got the same gait
     assert "busy" not in log
-    assert_one_stream_at(clients, "bipgait_fifty", 200.0)
     for c in cl:
         clients.node.destroy_client(c)
+    assert_one_stream_at(clients, "bipgait_fifty", 200.0)
     assert proc.popen.poll() is None
 
 
@@ -86,5 +90,6 @@ def test_saturated_node_refuses_new_speeds_and_serves_cached(fault_node, clients
         assert "busy" in r.message and "max_queued_solves = 1" in r.message, r.message
     assert all(r.success and r.from_cache for r in later[2:])
     assert wait_all(first, 300.0)[0].success
-    assert clients.get_gait("/bipgait_busy/get_gait", 0.62).success  # the queue is free again
+    # the queue is free again (a seed-table speed: solved in 0-1 iterations)
+    assert clients.get_gait("/bipgait_busy/get_gait", 0.7).success
     assert proc.popen.poll() is None
