@@ -350,11 +350,15 @@ def add_seeds_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "seeds",
         help="solve the seed table (first gaits start warm from it) and write it into a directory",
-        description="Solve the sweep of speeds as `bipgait atlas` does and write the verified "
+        description="Solve the sweep of speeds as `bipgait atlas` does, polish it (every speed also "
+        "cold and warm from its neighbours; the lowest verified J is kept) and write the verified "
         "optima with their multipliers as seeds_<robot and options digest>.npz into --out. The "
         "package's table lives in bipgait_ros/data/seeds: regenerate it with `bipgait seeds "
         "--out bipgait_ros/data/seeds` after changing config/bip.yaml or the default options.")
     add_sweep_arguments(p, SEED_SPEEDS)
+    p.add_argument("--no-polish", action="store_true",
+                   help="keep the sweep's optima as they are (default: also solve every speed cold and "
+                   "warm from its neighbours, keeping the lowest verified J)")
     p.set_defaults(handler=run_seeds)
     return p
 
@@ -380,7 +384,7 @@ def run_seeds(args: argparse.Namespace) -> int:
     solver = GaitSolver(robot, options)
     try:
         table, failures = build_seed_table(solver, speeds, args.start_speed,
-                                           log=lambda m: print(m, file=sys.stderr))
+                                           log=lambda m: print(m, file=sys.stderr), polish=not args.no_polish)
     except RuntimeError as exc:
         print(f"bipgait seeds: {exc}", file=sys.stderr)
         return EXIT_FAILED

@@ -6,13 +6,17 @@
   mismatches with the step before, solver figures; the walk's verification;
 * ``walk_bag/``: one rosbag2 MCAP bag of the whole walk, one pass (not looping);
 * ``walk.png``: speeds and step lengths per step, joints, efforts and normal forces over
-  the walk with the junctions marked.
+  the walk with the junctions marked;
+* ``animation.gif``: the whole walk in real time, drawn from the bag (what a replay
+  streams), as ``bipgait animate`` draws a gait bag.
 """
 from __future__ import annotations
 
 import json
+from collections import Counter
 from pathlib import Path
 
+from bipgait_ros.export.animation import ANIMATION_FILE, bag_walker, write_animation
 from bipgait_ros.export.bag import write_gait_bag
 from bipgait_ros.export.files import atomic_write_text, write_gait_json, write_samples_csv
 from bipgait_ros.export.plots import write_walk_plot
@@ -21,8 +25,10 @@ from bipgait_ros.export.ros_convention import ros_period_from_walk
 BAG_NAME = "walk_bag"
 
 
-def write_walk(walk, out_dir, *, rate_hz: float = 200.0, extra: dict | None = None) -> dict:
-    """Write the walk's files into ``out_dir``; returns walk.json's content."""
+def write_walk(walk, out_dir, *, rate_hz: float = 200.0, extra: dict | None = None,
+               animation: bool = True) -> dict:
+    """Write the walk's files into ``out_dir`` (``animation``: also animation.gif);
+    returns walk.json's content."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     for k, step in enumerate(walk.steps):
@@ -37,6 +43,13 @@ def write_walk(walk, out_dir, *, rate_hz: float = 200.0, extra: dict | None = No
                          custom_data={"bipgait.walk_steps": str(len(walk.steps)),
                                       "bipgait.walk_kinds": " ".join(s.kind for s in walk.steps)})
     write_walk_plot(rows, period, out)
+    if animation:
+        robot = walk.steps[0].robot
+        walker, _, _, duration = bag_walker(bag, robot)
+        kinds = Counter(s.kind for s in walk.steps)
+        write_animation(out / ANIMATION_FILE, robot, [walker], duration=duration,
+                        title=f"walk of {len(walk.steps)} steps ("
+                        + ", ".join(f"{n} {kind}" for kind, n in kinds.items()) + "), real time")
     content = {**(extra or {}), "verification": walk.verify(), "duration_s": walk.duration,
                "distance_m": float(walk.x_offsets[-1] + walk.steps[-1].step_length), "bag": str(bag),
                "model_sha256": walk.steps[0].robot.source_sha256, "steps": rows}

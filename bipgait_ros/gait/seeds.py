@@ -146,23 +146,65 @@ def find_seed_table(model_sha256: str, options: GaitOptions, nlp: GaitNLP,
 
 
 def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8,
-                     log=print) -> tuple[SeedTable, list[str]]:
+                     log=print, polish: bool = True) -> tuple[SeedTable, list[str]]:
     """Sweep ``speeds`` as ``bipgait atlas`` does; the verified optima make the table.
 
-    Returns the table and the failures (speeds left out of it).
+    With ``polish`` each speed is also solved cold and then warm from its neighbours'
+    entries, and the lowest verified J is kept (:func:`polish_optima`): with the
+    gait-quality defaults one warm-start chain from 0.8 m/s ended on a branch 20 % above
+    the cold optimum at 0.4 m/s (J 1376 against 1146), and a table is only worth what its
+    entries are. Returns the table and the failures (speeds left out of it).
     """
     from bipgait_ros.gait.atlas import sweep
 
     atlas = sweep(solver, speeds, start_speed, log=log)
-    done = sorted((e for e in atlas.entries if e.result is not None), key=lambda e: e.speed)
-    failures = [f"{e.speed:.3f} m/s: {e.failure}" for e in atlas.entries if e.result is None]
-    if len(done) < 2:
+    best = {e.speed: e.result for e in atlas.entries if e.result is not None}
+    failures = {e.speed: f"{e.speed:.3f} m/s: {e.failure}" for e in atlas.entries if e.result is None}
+    if polish:
+        polish_optima(solver, sorted(e.speed for e in atlas.entries), best, log)
+    failures = [f for v, f in sorted(failures.items()) if v not in best]
+    if len(best) < 2:
         raise RuntimeError("fewer than two speeds solved; no seed table: " + "; ".join(failures))
-    sols = [e.result.solution for e in done]
+    done = [best[v] for v in sorted(best)]
+    sols = [r.solution for r in done]
     table = SeedTable(
         speeds=np.array([s.speed for s in sols]), z=np.array([s.z for s in sols]),
         lam_x=np.array([s.lam_x for s in sols]), lam_g=np.array([s.lam_g for s in sols]),
-        J=np.array([e.result.cycle.figures["J"] for e in done]),
+        J=np.array([r.cycle.figures["J"] for r in done]),
         model_sha256=solver.robot.source_sha256, options_sha256=options_sha256(solver.options),
         start_speed=float(start_speed))
     return table, failures
+
+
+def polish_optima(solver, speeds: list[float], best: dict, log=print, passes: int = 2) -> None:
+    """Improve ``best`` ({speed: GaitResult}) in place: a cold solve at every speed, then
+    up to ``passes`` passes up and down the speeds warm-starting each from its
+    neighbours' entries; a verified result with a lower J replaces the entry."""
+    from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
+
+    def offer(v, attempt, how):
+        try:
+            result = attempt()
+        except GaitFailure as exc:
+            log(f"{v:.3f} m/s {how}: {exc}")
+            return False
+        j = result.cycle.figures["J"]
+        if v in best and j >= best[v].cycle.figures["J"] * (1 - 1e-9):
+            return False
+        log(f"{v:.3f} m/s {how}: J {j:.6g}" + (f" replaces {best[v].cycle.figures['J']:.6g}" if v in best else ""))
+        best[v] = result
+        return True
+
+    for v in speeds:
+        offer(v, lambda: solve_and_verify(solver, v), "cold")
+    for _ in range(passes):
+        changed = False
+        for order in (speeds, speeds[::-1]):
+            for i, v in enumerate(order):
+                for nb in order[max(i - 1, 0):i]:
+                    if nb in best:
+                        warm = best[nb].solution
+                        changed |= offer(v, lambda: solve_and_verify(solver, v, warm_start=warm, retry_cold=False),
+                                         f"warm from {nb:.3f} m/s")
+        if not changed:
+            break

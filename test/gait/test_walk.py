@@ -240,3 +240,22 @@ def test_large_speed_changes_are_chained_through_intermediate_speeds():
     assert start[0] == ("start", 0.0, 0.5) and start[-1][2] == 1.0
     stop = planner.stop_from(1.3)
     assert stop[-1] == ("stop", 0.6, 0.0) and stop[0][1] == 1.3
+
+
+def test_write_walk_writes_every_step_the_walk_files_and_its_animation(solved, tmp_path):
+    """What `bipgait walk` writes (export/walk.py), on the walk above: per-step files,
+    walk.json, the bag, the plot, and animation.gif lasting the walk in real time."""
+    from bipgait_ros.export.animation import gif_delays
+    from bipgait_ros.export.walk import write_walk
+
+    _, a, b, tr = solved
+    walk = Walk()
+    walk.extend([Step.from_cycle(a), Step.from_cycle(a), tr, Step.from_cycle(b)])
+    content = write_walk(walk, tmp_path)
+    assert [row["kind"] for row in content["steps"]] == ["cycle", "cycle", "transition", "cycle"]
+    for k in range(4):
+        assert (tmp_path / "steps" / f"step_{k:03d}" / "samples.csv").stat().st_size > 0
+    assert (tmp_path / "walk.png").is_file() and (tmp_path / "walk.json").is_file()
+    delays = gif_delays(tmp_path / "animation.gif")
+    assert len(delays) > 10
+    assert abs(sum(delays) - 1000 * walk.duration) <= max(delays)  # real time, to a frame
