@@ -2,26 +2,30 @@
 
 One command writes both tables (JSON rows and a Markdown table each) into --out:
 
-* ``atlas``: every speed of --speeds (default the atlas's 0.2-1.6 m/s), solved cold
-  with the default options as ``bipgait simulate`` does, tracked for --periods periods
-  with the default controller and model: walks or falls (when), speed, tracking errors,
-  slip, mid-swing scuffs, saturation, and the mj_inverse agreement of the gait.
-* ``robustness``: at --robustness-speeds (default 0.4 and 1.3 m/s), one setting varied
-  at a time around the defaults: Kp scaled x0.25 .. x4 (Kd scaled by the square root,
-  keeping the damping ratio), the time step, the contact time constant (solref), the
-  friction cone.
+* ``atlas``: every speed of --speeds (default the atlas's 0.2-1.6 m/s) in two
+  formulations, measured in one run: the gait-quality defaults (GaitOptions()), whose
+  gaits are the packaged seed table's optima, each re-solved from its table entry (0-1
+  IPOPT iterations) and re-verified on the 1 kHz grid as any served gait; and the
+  paper's formulation (GaitOptions.paper()), solved as ``bipgait atlas`` does (cold at
+  --start-speed, then warm starts outward, cold retries). Each gait is tracked for
+  --periods periods with the default controller and model: walks or falls (when),
+  speed, tracking errors, slip, mid-swing scuffs, double support, peak normal force,
+  saturation, and the mj_inverse agreement of the gait.
+* ``robustness``: at --robustness-speeds (default 0.4 and 1.3 m/s), defaults only, one
+  setting varied at a time around the defaults: Kp scaled for all joints on a grid
+  fine enough to show where the walking range ends (Kd scaled by the square root,
+  keeping each joint's damping ratio), the ankle's gain alone, the time step, the
+  contact time constant (solref), the friction cone.
 
     .venv/bin/python benchmarks/bench_sim.py --out docs/results/sim            # both
     .venv/bin/python benchmarks/bench_sim.py --only robustness --trunk-kp 2000 ...
 
-Figures depend on the gait formulation (GaitOptions defaults) at the time of the run;
-each file records the options, the date and the machine load.
+Each file records the options, the date and the machine load.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
@@ -31,19 +35,22 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from bipgait_ros.gait.atlas import parse_speeds  # noqa: E402
+from bipgait_ros.gait.atlas import parse_speeds, sweep  # noqa: E402
 from bipgait_ros.gait.nlp import GaitOptions  # noqa: E402
 from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify  # noqa: E402
+from bipgait_ros.gait.seeds import find_seed_table  # noqa: E402
 from bipgait_ros.gait.solve import GaitSolver  # noqa: E402
 from bipgait_ros.model.robot import load_robot  # noqa: E402
 from bipgait_ros.sim.check import check_gait  # noqa: E402
 from bipgait_ros.sim.controller import DEFAULT_TRUNK, TrackingGains  # noqa: E402
 from bipgait_ros.sim.simulate import SimSettings  # noqa: E402
 
-KP_SCALES = (0.25, 0.5, 1.0, 2.0, 4.0)
+KP_SCALES = (0.5, 0.6, 0.7, 1.0, 1.4, 2.0, 2.8, 3.4, 4.0, 5.6)
+ANKLE_SCALES = (0.5, 2.0, 4.0)
 TIMESTEPS = (0.00025, 0.0005, 0.001)
 TIMECONSTS = (0.005, 0.01, 0.02, 0.04)
 CONES = ("pyramidal", "elliptic")
+FORMULATIONS = ("defaults", "paper")
 
 
 def row_of(metrics: dict, extra: dict, settings: SimSettings) -> dict:
@@ -64,8 +71,11 @@ def row_of(metrics: dict, extra: dict, settings: SimSettings) -> dict:
         "first_scuff_s": c["scuffs"]["first_s"],
         "max_scuff_impulse_Ns": c["scuffs"]["max_impulse_Ns"],
         "saturated_steps": metrics["torque"]["saturated_steps"],
+        "saturated_share": metrics["torque"]["saturated_share"],
         "ds_share_sim": c["double_support_share"]["simulated"],
         "ds_share_ref": c["double_support_share"]["reference"],
+        "peak_normal_ratio_sim": c["peak_normal_force_ratio"]["simulated"],
+        "peak_normal_ratio_ref": c["peak_normal_force_ratio"]["reference"],
         "inverse_max_abs_error_Nm": extra["inverse_dynamics"]["max_abs_torque_error_Nm"],
         "gait": extra["gait"],
         "settings": settings.as_dict(),
@@ -79,13 +89,6 @@ def fate(row: dict, periods: int) -> str:
     return f"falls at {row['fall_time_s']:.2f} s (period {row['fall_period']:.1f})"
 
 
-def solve_cold(solver: GaitSolver, speed: float):
-    try:
-        return solve_and_verify(solver, speed).cycle, ""
-    except GaitFailure as exc:
-        return None, f"{exc.reason}: {exc}"
-
-
 def base_settings(args) -> SimSettings:
     return SimSettings(periods=args.periods, gains=TrackingGains(
         trunk_kp=args.trunk_kp, trunk_kd=args.trunk_kd))
@@ -95,8 +98,11 @@ def variants(base: SimSettings):
     """(group, label, settings): one setting changed at a time."""
     g, m = base.gains, base.model
     for s in KP_SCALES:
-        gains = replace(g, kp=tuple(k * s for k in g.kp), kd=tuple(k * math.sqrt(s) for k in g.kd))
+        gains = g.scaled(s)
         yield "Kp", f"x{s:g} (hip/knee {gains.kp[0]:g}, ankle {gains.kp[2]:g})", replace(base, gains=gains)
+    for s in ANKLE_SCALES:
+        gains = g.scaled((1.0, 1.0, s))
+        yield "ankle Kp", f"x{s:g} (ankle {gains.kp[2]:g})", replace(base, gains=gains)
     for dt in TIMESTEPS:
         yield "timestep", f"{dt * 1e3:g} ms", replace(base, model=replace(m, timestep=dt))
     for tc in TIMECONSTS:
@@ -116,18 +122,36 @@ def stamp() -> dict:
             "load_1min": os.getloadavg()[0], "cpus": os.cpu_count()}
 
 
-def gaits(solver: GaitSolver, speeds: str, table: str, rows: list, lines: list, columns: int):
-    """(speed, cycle) of each speed that solves; a failure becomes a row (and a line of
-    the table) of its own."""
-    for v in parse_speeds(speeds):
-        cycle, failure = solve_cold(solver, v)
-        if cycle is None:
-            print(f"{table} {v}: {failure}", file=sys.stderr)
-            rows.append({"speed": v, "failure": failure})
-            lines.append([f"{v:.1f}", "no verified gait: " + failure.split(":")[0]]
-                         + [""] * (columns - 2))
-        else:
-            yield v, cycle
+def seeded_gaits(solver: GaitSolver, speeds: list[float], log) -> dict:
+    """speed -> (GaitResult or None, failure): the seed table's optimum at each speed,
+    re-solved from its entry and re-verified (solve_and_verify); a speed the table does
+    not span, or whose entry does not re-verify, is solved cold."""
+    table, note = find_seed_table(solver.robot.source_sha256, solver.options, solver.nlp)
+    log(f"defaults: {note}")
+    out = {}
+    for v in speeds:
+        try:
+            out[v] = solve_and_verify(solver, v, seeds=table), ""
+        except GaitFailure as exc:
+            out[v] = None, f"{exc.reason}: {exc}"
+        r = out[v][0]
+        log(f"defaults {v}: " + (f"verified, {r.solution.report.iterations} iterations from the "
+                                 f"{r.solution.initial_guess}" if r else out[v][1]))
+    return out
+
+
+def swept_gaits(solver: GaitSolver, speeds: list[float], start_speed: float, log) -> dict:
+    """speed -> (GaitResult or None, failure), as ``bipgait atlas`` solves them."""
+    atlas = sweep(solver, speeds, start_speed, log=lambda m: log(f"paper {m}"))
+    return {e.speed: (e.result, e.failure) for e in atlas.entries}
+
+
+def gait_row(result, failure: str) -> dict:
+    if result is None:
+        return {"failure": failure}
+    s = result.solution
+    return {"initial_guess": s.initial_guess, "iterations": s.report.iterations,
+            "solve_time_s": s.report.solve_time_s, "verified": result.cycle.verification["passed"]}
 
 
 def write_table(out: Path, name: str, doc: dict, header: list[str], lines: list[list[str]]) -> None:
@@ -135,44 +159,68 @@ def write_table(out: Path, name: str, doc: dict, header: list[str], lines: list[
     (out / f"{name}.md").write_text(md_table(header, lines))
 
 
-def run_atlas(args, solver, out: Path) -> None:
-    rows, lines = [], []
+def log(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def run_atlas(args, robot, out: Path) -> None:
+    speeds = parse_speeds(args.speeds)
     settings = base_settings(args)
-    for v, cycle in gaits(solver, args.speeds, "atlas", rows, lines, 9):
-        _, metrics, extra = check_gait(cycle, settings, gait_options=solver.options.as_dict())
-        r = {"speed": v, **row_of(metrics, extra, settings)}
-        rows.append(r)
-        lines.append([f"{v:.1f}", fate(r, args.periods), f"{r['speed_achieved_m_s']:.3f}",
-                      f"{r['max_tracking_error_rad']:.3f}", f"{r['rms_tracking_error_rad']:.4f}",
-                      f"{r['slip_m']:.3f}", f"{r['scuffs']} ({r['max_scuff_impulse_Ns']:.1f})",
-                      f"{100 * r['ds_share_ref']:.1f} / {100 * r['ds_share_sim']:.1f}",
-                      f"{r['inverse_max_abs_error_Nm']:.1e}"])
-        print(f"atlas {v}: {lines[-1]}", file=sys.stderr, flush=True)
-    write_table(out, "atlas_sim", {"periods": args.periods, "gait_options": solver.options.as_dict(),
+    solvers = {"defaults": GaitSolver(robot, GaitOptions()), "paper": GaitSolver(robot, GaitOptions.paper())}
+    started = stamp()
+    gaits = {"defaults": seeded_gaits(solvers["defaults"], speeds, log),
+             "paper": swept_gaits(solvers["paper"], speeds, args.start_speed, log)}
+    rows, lines = [], []
+    for v in speeds:
+        for name in FORMULATIONS:
+            result, failure = gaits[name].get(v, (None, "not reached by the sweep"))
+            row = {"speed": v, "formulation": name, "solve": gait_row(result, failure)}
+            if result is None:
+                rows.append(row | {"failure": failure})
+                lines.append([f"{v:.1f}", name, "no verified gait: " + failure.split(":")[0]] + [""] * 8)
+                continue
+            _, metrics, extra = check_gait(result.cycle, settings, gait_options=solvers[name].options.as_dict())
+            r = row | row_of(metrics, extra, settings)
+            rows.append(r)
+            lines.append([f"{v:.1f}", name, fate(r, args.periods), f"{r['speed_achieved_m_s']:.3f}",
+                          f"{r['max_tracking_error_rad']:.3f}", f"{r['rms_tracking_error_rad']:.4f}",
+                          f"{r['slip_m']:.3f}", f"{r['scuffs']} ({r['max_scuff_impulse_Ns']:.1f})",
+                          f"{100 * r['ds_share_ref']:.1f} / {100 * r['ds_share_sim']:.1f}",
+                          f"{r['peak_normal_ratio_ref']:.2f} / {r['peak_normal_ratio_sim']:.2f}",
+                          f"{r['inverse_max_abs_error_Nm']:.1e}"])
+            log(f"atlas {v} {name}: {lines[-1]}")
+    write_table(out, "atlas_sim", {"started": started, "periods": args.periods,
+                                   "gait_options": {k: s.options.as_dict() for k, s in solvers.items()},
                                    "settings": settings.as_dict(), "rows": rows},
-                ["V (m/s)", f"N = {args.periods} periods", "speed (m/s)", "max err (rad)",
+                ["V (m/s)", "formulation", f"N = {args.periods} periods", "speed (m/s)", "max err (rad)",
                  "RMS err (rad)", "slip (m)", "mid-swing scuffs (max N s)", "DS % ref / sim",
-                 "mj_inverse (N m)"], lines)
+                 "peak normal force / weight, ref / sim", "mj_inverse (N m)"], lines)
 
 
-def run_robustness(args, solver, out: Path) -> None:
+def run_robustness(args, robot, out: Path) -> None:
     rows, lines = [], []
     base = base_settings(args)
-    for v, cycle in gaits(solver, args.robustness_speeds, "robustness", rows, lines, 8):
+    solver = GaitSolver(robot, GaitOptions())
+    started = stamp()
+    for v, (result, failure) in seeded_gaits(solver, parse_speeds(args.robustness_speeds), log).items():
+        if result is None:
+            rows.append({"speed": v, "failure": failure})
+            lines.append([f"{v:.1f}", "", "", "no verified gait: " + failure.split(":")[0]] + [""] * 5)
+            continue
         for group, label, settings in variants(base):
-            _, metrics, extra = check_gait(cycle, settings, gait_options=solver.options.as_dict())
+            _, metrics, extra = check_gait(result.cycle, settings, gait_options=solver.options.as_dict())
             r = {"speed": v, "group": group, "variant": label, **row_of(metrics, extra, settings)}
             rows.append(r)
             lines.append([f"{v:.1f}", group, label, fate(r, args.periods),
-                          f"{r['max_tracking_error_rad']:.3f}", f"{r['slip_m']:.3f}",
-                          f"{r['scuffs']} ({r['max_scuff_impulse_Ns']:.1f})",
+                          f"{r['max_tracking_error_rad']:.3f}", f"{r['trunk_pitch_error_rad']:.3f}",
+                          f"{r['slip_m']:.3f}", f"{r['scuffs']} ({r['max_scuff_impulse_Ns']:.1f})",
                           f"{r['saturated_steps']}"])
-            print(f"robustness {v}: {lines[-1]}", file=sys.stderr, flush=True)
-    write_table(out, "robustness_sim", {"periods": args.periods,
+            log(f"robustness {v}: {lines[-1]}")
+    write_table(out, "robustness_sim", {"started": started, "periods": args.periods,
                                         "gait_options": solver.options.as_dict(),
                                         "base_settings": base.as_dict(), "rows": rows},
                 ["V (m/s)", "varied", "value", f"N = {args.periods} periods", "max err (rad)",
-                 "slip (m)", "mid-swing scuffs (max N s)", "saturated steps"], lines)
+                 "trunk pitch err (rad)", "slip (m)", "mid-swing scuffs (max N s)", "saturated steps"], lines)
 
 
 def main() -> int:
@@ -180,6 +228,8 @@ def main() -> int:
     p.add_argument("--out", default="docs/results/sim", help="output folder")
     p.add_argument("--only", choices=("atlas", "robustness"), help="one table only")
     p.add_argument("--speeds", default="0.2:1.6:0.1", help="atlas speeds (START:STOP:STEP or list)")
+    p.add_argument("--start-speed", type=float, default=0.8,
+                   help="where the paper formulation's sweep starts cold (default 0.8, as bipgait atlas)")
     p.add_argument("--robustness-speeds", default="0.4,1.3")
     p.add_argument("--periods", type=int, default=10)
     p.add_argument("--trunk-kp", type=float, default=DEFAULT_TRUNK[0],
@@ -188,13 +238,13 @@ def main() -> int:
     args = p.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    solver = GaitSolver(load_robot(), GaitOptions())
+    robot = load_robot()
     t0 = time.perf_counter()
     if args.only in (None, "robustness"):
-        run_robustness(args, solver, out)
+        run_robustness(args, robot, out)
     if args.only in (None, "atlas"):
-        run_atlas(args, solver, out)
-    print(f"wrote {out} in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+        run_atlas(args, robot, out)
+    log(f"wrote {out} in {time.perf_counter() - t0:.0f} s")
     return 0
 
 

@@ -495,6 +495,10 @@ def run_sweep(args: argparse.Namespace) -> int:
 
 
 # --- bipgait walk ------------------------------------------------------------------
+WALK_MAX_SPEED_CHANGE = 0.2
+"""m/s: the largest speed change one transition step is asked to make (measured feasible
+at 0.4 m/s, docs/WALKING.md); larger changes are chained."""
+
 def add_walk_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "walk",
@@ -508,7 +512,7 @@ def add_walk_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--plan", required=True, help='e.g. "0:0.4,3:0.8,6:1.3,9:0.4,12:0"')
     p.add_argument("--out", required=True, help="output directory (created if needed)")
     add_model_arguments(p)
-    p.add_argument("--max-speed-change", type=float, default=0.2,
+    p.add_argument("--max-speed-change", type=float, default=WALK_MAX_SPEED_CHANGE,
                    help="largest speed change one transition step is asked to make; larger "
                    "changes are chained (default 0.2 m/s, measured feasible at 0.4 m/s)")
     p.add_argument("--rate", type=float, default=200.0, help="bag stream rate, Hz (default 200)")
@@ -516,21 +520,39 @@ def add_walk_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def run_walk(args: argparse.Namespace) -> int:
-    from bipgait_ros.export.walk import write_walk
+def plan_walk_or_exit(plan, robot, options, max_speed_change: float, log):
+    """(the walk ``plan`` commands, its StepSolvers), or the exit code after ``log``
+    said why there is none (shared by ``walk`` and ``simulate --walk``)."""
     from bipgait_ros.gait.pipeline import GaitFailure
     from bipgait_ros.gait.steps import StepSolvers
-    from bipgait_ros.gait.walk import WalkError, WalkPlanner, parse_plan, plan_walk
+    from bipgait_ros.gait.walk import WalkError, WalkPlanner, plan_walk
+    from bipgait_ros.service.settings import ServiceSettings
+
+    defaults = ServiceSettings()
+    solvers = StepSolvers(robot, options)
+    planner = WalkPlanner(solvers, defaults.min_speed, defaults.max_speed,
+                          max_speed_change=max_speed_change, log=log)
+    try:
+        return plan_walk(planner, plan), solvers
+    except ValueError as exc:  # a command out of range, or a step that does not continue the walk
+        log(str(exc))
+        return EXIT_FAILED if isinstance(exc, WalkError) else EXIT_USAGE
+    except GaitFailure as exc:
+        log(f"{exc.reason.replace('_', ' ')}: {exc}")
+        return EXIT_FOR_FAILURE.get(exc.reason, EXIT_FAILED)
+
+
+def run_walk(args: argparse.Namespace) -> int:
+    from bipgait_ros.export.walk import write_walk
+    from bipgait_ros.gait.walk import parse_plan
     from bipgait_ros.model.robot import load_robot
-    from bipgait_ros.service.settings import ServiceSettings, packaged_robot_file
+    from bipgait_ros.service.settings import packaged_robot_file
 
     def log(message: str) -> None:
         print(f"bipgait walk: {message}", file=sys.stderr)
 
-    defaults = ServiceSettings()
     try:
         plan = parse_plan(args.plan)
-        planner_speeds = (defaults.min_speed, defaults.max_speed)
         if not args.max_speed_change > 0:
             raise ValueError("--max-speed-change must be positive")
         options = gait_options_from(args)
@@ -538,16 +560,10 @@ def run_walk(args: argparse.Namespace) -> int:
         log(str(exc))
         return EXIT_USAGE
     robot = load_robot(args.robot or packaged_robot_file())
-    solvers = StepSolvers(robot, options)
-    planner = WalkPlanner(solvers, *planner_speeds, max_speed_change=args.max_speed_change, log=log)
-    try:
-        walk = plan_walk(planner, plan)
-    except ValueError as exc:  # a command out of range, or a step that does not continue the walk
-        log(str(exc))
-        return EXIT_FAILED if isinstance(exc, WalkError) else EXIT_USAGE
-    except GaitFailure as exc:
-        log(f"{exc.reason.replace('_', ' ')}: {exc}")
-        return EXIT_FOR_FAILURE.get(exc.reason, EXIT_FAILED)
+    planned = plan_walk_or_exit(plan, robot, options, args.max_speed_change, log)
+    if isinstance(planned, int):
+        return planned
+    walk, solvers = planned
     content = write_walk(walk, args.out, rate_hz=args.rate,
                          extra={"plan": [{"step": k, "speed": v} for k, v in plan],
                                 "options": solvers.options.as_dict()})
@@ -729,16 +745,21 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     m = ModelSettings()
     p = subparsers.add_parser(
         "simulate",
-        help="track the optimal gait at a speed in MuJoCo for N periods (closed loop)",
-        description="Solve and verify the gait at --speed, check it with MuJoCo's inverse "
-        "dynamics, then track it from its initial state with feedforward torques + joint PD "
-        "(saturated at the torque limits; every contact live) for --periods periods. Writes "
+        help="track the optimal gait at a speed, or a whole walk, in MuJoCo (closed loop)",
+        description="Solve and verify the gait at --speed (or plan the walk of --walk, as "
+        "`bipgait walk --plan`), check it with MuJoCo's inverse dynamics, then track it from "
+        "its initial state with feedforward torques + joint PD (saturated at the torque "
+        "limits; every contact live) for --periods periods (a walk: once, to its end). Writes "
         "sim.json (fell or not and when, speed, tracking errors, slip, contact timing, "
-        "torques, energy, the inverse-dynamics agreement), joints.png, ground_forces.png and "
-        "animation.gif into --out. Exit 0 if it walked all periods, 1 if it fell, 2 bad "
-        "input, 4-6 no verified gait (as solve). See docs/SIMULATION.md.")
-    p.add_argument("--speed", type=float, required=True, help="walking speed V, m/s")
-    p.add_argument("--periods", type=int, default=10, help="gait periods (two steps each; default 10)")
+        "torques, energy, the inverse-dynamics agreement; a walk's also per step), "
+        "joints.png, ground_forces.png and animation.gif into --out. Exit 0 if it walked "
+        "all periods (the whole walk), 1 if it fell, 2 bad input, 4-6 no verified gait or "
+        "step (as solve). See docs/SIMULATION.md.")
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--speed", type=float, help="walking speed V, m/s")
+    what.add_argument("--walk", metavar="PLAN", help='a walk plan as `bipgait walk --plan`, e.g. '
+                      '"0:0.4,3:0.8,6:0" (from rest; its start and stop steps take minutes to solve)')
+    p.add_argument("--periods", type=int, help="gait periods (two steps each; default 10; not with --walk)")
     p.add_argument("--out", required=True, help="output directory (created if needed)")
     add_model_arguments(p)
     p.add_argument("--kp", type=_floats((1, 3)), default=DEFAULT_KP, metavar="KP[,KP,KP]",
@@ -772,47 +793,62 @@ def run_simulate(args: argparse.Namespace) -> int:
     from bipgait_ros.model.robot import RobotConfigError, load_robot
     from bipgait_ros.service.settings import packaged_robot_file
 
+    def fail(message: str, code: int = EXIT_USAGE) -> int:
+        print(f"bipgait simulate: {message}", file=sys.stderr)
+        return code
+
+    if args.walk is not None and args.periods is not None:
+        return fail("--periods is for a gait: a walk is simulated once, from its first step to its last")
+    periods = 1 if args.walk is not None else 10 if args.periods is None else args.periods
     try:
         from bipgait_ros.sim import report
+        from bipgait_ros.sim.check import check_gait, check_walk
         from bipgait_ros.sim.controller import TrackingGains
         from bipgait_ros.sim.model import ModelSettings, SimSettingsError, build
-        from bipgait_ros.sim.check import check_gait
         from bipgait_ros.sim.simulate import SimSettings
         settings = SimSettings(
-            periods=args.periods,
+            periods=periods,
             model=ModelSettings(timestep=args.timestep, solref=tuple(args.solref), cone=args.cone),
             gains=TrackingGains(kp=args.kp if len(args.kp) == 3 else args.kp[0],
                                 kd=args.kd if len(args.kd) == 3 else args.kd[0],
                                 trunk_kp=args.trunk_kp, trunk_kd=args.trunk_kd))
-    except ImportError as exc:
-        print(f"bipgait simulate: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except SimSettingsError as exc:
-        print(f"bipgait simulate: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    if not (args.speed > 0):
-        print(f"bipgait simulate: --speed must be a positive number, got {args.speed}",
-              file=sys.stderr)
-        return EXIT_USAGE
+    except (ImportError, SimSettingsError) as exc:
+        return fail(str(exc))
+    if args.speed is not None and not args.speed > 0:
+        return fail(f"--speed must be a positive number, got {args.speed}")
     try:
         robot = load_robot(args.robot or packaged_robot_file())
         options = gait_options_from(args)
+        if args.walk is not None:
+            from bipgait_ros.gait.walk import parse_plan
+            plan = parse_plan(args.walk)
     except (OSError, RobotConfigError, ValueError) as exc:
-        print(f"bipgait simulate: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    solver = GaitSolver(robot, options)
-    try:
-        cycle = solve_and_verify(solver, args.speed).cycle
-    except GaitFailure as exc:
-        print(f"bipgait simulate: no verified gait: {exc}", file=sys.stderr)
-        return EXIT_FOR_FAILURE.get(exc.reason, EXIT_FAILED)
-    run, metrics, extra = check_gait(cycle, settings, build(robot, settings.model),
-                                     solver.options.as_dict())
+        return fail(str(exc))
+    biped = build(robot, settings.model)
+    if args.walk is not None:
+        planned = plan_walk_or_exit(plan, robot, options, WALK_MAX_SPEED_CHANGE,
+                                    lambda message: print(f"bipgait simulate: {message}", file=sys.stderr))
+        if isinstance(planned, int):
+            return planned
+        walk, solvers = planned
+        run, metrics, extra = check_walk(walk, settings, biped, solvers.options.as_dict())
+        extra["plan"] = [{"step": k, "speed": v} for k, v in plan]
+        what = f"walk {args.walk} ({len(walk.steps)} steps, {walk.duration:.2f} s)"
+    else:
+        solver = GaitSolver(robot, options)
+        try:
+            cycle = solve_and_verify(solver, args.speed).cycle
+        except GaitFailure as exc:
+            return fail(f"no verified gait: {exc}", EXIT_FOR_FAILURE.get(exc.reason, EXIT_FAILED))
+        run, metrics, extra = check_gait(cycle, settings, biped, solver.options.as_dict())
+        what = f"{args.speed} m/s"
     report.write_outputs(run, metrics, Path(args.out), extra, animation=not args.no_animation)
     tr, inv = metrics["tracking"], extra["inverse_dynamics"]
-    fate = (f"FELL at {metrics['fall_time_s']:.2f} s (period {metrics['fall_period']:.2f}: "
-            f"{metrics['fall_reason']})" if metrics["fell"] else f"walked {args.periods} periods")
-    print(f"{args.speed} m/s: {fate}; speed {metrics['speed']['achieved_m_s']:.3f} m/s, max "
+    if metrics["fell"]:
+        fate = f"FELL at {metrics['fall_time_s']:.2f} s ({metrics['fall_reason']})"
+    else:
+        fate = f"walked {periods} periods" if args.walk is None else "walked it to the end"
+    print(f"{what}: {fate}; speed {metrics['speed']['achieved_m_s']:.3f} m/s, max "
           f"tracking error {tr['max_abs_rad']:.3f} rad, slip {metrics['slip']['total_m']:.3f} m, "
           f"mid-swing scuffs {metrics['contact']['scuffs']['count']}; mj_inverse agrees to "
           f"{inv['max_abs_torque_error_Nm']:.1e} N m; wrote {args.out}")

@@ -13,7 +13,7 @@ into account, so high gains and coarse steps stay stable.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -59,6 +59,15 @@ class TrackingGains:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise SimSettingsError(f"{name} must be a non-negative number, got {v!r}")
+
+    def scaled(self, kp_scale) -> "TrackingGains":
+        """Kp times ``kp_scale`` (one number, or three: hip, knee, ankle) and Kd times its
+        square root, so that each joint keeps its damping ratio Kd / (2 sqrt(Kp I)) for
+        whatever inertia I it moves; the trunk correction is left as it is. The rule of
+        every gain sweep in docs/SIMULATION.md and of ``bipgait simulate --gain-scale``."""
+        s = _per_joint("kp_scale", kp_scale)
+        return replace(self, kp=tuple(k * x for k, x in zip(self.kp, s)),
+                       kd=tuple(k * math.sqrt(x) for k, x in zip(self.kd, s)))
 
     def as_dict(self) -> dict:
         return asdict(self)

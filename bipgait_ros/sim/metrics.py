@@ -77,10 +77,41 @@ def _timing(sim_idx: np.ndarray, ref_idx: np.ndarray, dt: float, window: float) 
     }
 
 
+def _saturated(run: SimRun) -> np.ndarray:
+    """(K, 6) steps where the commanded torque reaches the limit."""
+    return np.abs(run.tau_cmd) >= run.biped.torque_limits()
+
+
+def step_metrics(run: SimRun, slip_speed: np.ndarray, scuffs: list[dict]) -> list[dict]:
+    """Per step of the reference (a walk's steps): when it runs, whether the robot got
+    through it, its joint tracking errors, slip, mid-swing scuffs and saturated steps."""
+    ref, dt, n = run.reference, run.dt, run.t.shape[0]
+    ends = np.append(ref.step_starts[1:], ref.period.period)
+    saturated = _saturated(run).any(axis=1)
+    rows = []
+    for k, (a, b) in enumerate(zip(ref.step_starts, ends)):
+        i, j = int(round(a / dt)), min(n, int(round(b / dt)))
+        step = ref.steps[k]
+        row = {"index": k, "kind": ref.kinds[k], "from_speed": step.from_speed, "to_speed": step.to_speed,
+               "start_s": float(a), "end_s": float(b),
+               "completed": bool(run.duration >= b - 0.5 * dt and not (run.fell and run.fall_time < b))}
+        if j > i:
+            err = run.qpos[i:j, 3:] - run.ref.qpos[i:j, 3:]
+            row |= {"max_abs_error_rad": float(np.abs(err).max()),
+                    "rms_error_rad": float(np.sqrt(np.mean(err ** 2))),
+                    "trunk_pitch_max_abs_rad": float(np.abs(run.qpos[i:j, 2] - run.ref.qpos[i:j, 2]).max()),
+                    "slip_m": float(slip_speed[i:j].sum() * dt),
+                    "scuffs": sum(1 for s in scuffs if a <= s["start_s"] < b),
+                    "saturated_steps": int(saturated[i:j].sum())}
+        rows.append(row)
+    return rows
+
+
 def run_metrics(run: SimRun) -> dict:
     """sim.json's figures of ``run`` (see the module docstring and docs/SIMULATION.md)."""
-    dt, cycle, period = run.dt, run.cycle, run.period
-    weight = cycle.robot.weight
+    dt, reference, period = run.dt, run.reference, run.period
+    weight = reference.robot.weight
+    t_ss = reference.t_ss
     t_run = run.duration
     ref, n = run.ref, run.t.shape[0]
     periods_done = t_run / period.period
@@ -104,11 +135,11 @@ def run_metrics(run: SimRun) -> dict:
     loaded_point = fz > LOAD_THRESHOLD * weight
     foot_fz = np.stack([fz[:, 0] + fz[:, 1], fz[:, 2] + fz[:, 3]], axis=1)
     loaded = foot_fz > LOAD_THRESHOLD * weight
-    slip = {p: float(np.sum(run.point_slip_speed[:, j] * loaded_point[:, j]) * dt)
-            for j, p in enumerate(CONTACT_POINTS)}
+    slip_speed = run.point_slip_speed * loaded_point  # (K, 4) of the loaded spheres
+    slip = {p: float(np.sum(slip_speed[:, j]) * dt) for j, p in enumerate(CONTACT_POINTS)}
 
     contact, scuffs = {}, []
-    window = 0.5 * cycle.t_ss
+    window = 0.5 * t_ss
     for f, foot in enumerate(FEET):
         sim_td, sim_lo = _events(loaded[:, f])
         ref_td, ref_lo = _events(ref.contact[:, f])
@@ -117,7 +148,7 @@ def run_metrics(run: SimRun) -> dict:
             "touch_down": _timing(sim_td, ref_td, dt, window),
             "lift_off": _timing(sim_lo, ref_lo, dt, window),
         }
-        swing = _mid_swing(ref.contact[:, f], int(round(SCUFF_EDGE * cycle.t_ss / dt)))
+        swing = _mid_swing(ref.contact[:, f], int(round(SCUFF_EDGE * t_ss / dt)))
         for a, b in _merge(_intervals(loaded[:, f] & swing), int(round(SCUFF_GAP / dt))):
             scuffs.append({"foot": foot, "start_s": a * dt, "duration_s": (b - a) * dt,
                            "impulse_Ns": float(foot_fz[a:b, f].sum() * dt),
@@ -126,12 +157,13 @@ def run_metrics(run: SimRun) -> dict:
     ref_both = ref.contact.astype(bool).all(axis=1)
 
     limits = run.biped.torque_limits()
-    saturated = np.abs(run.tau_cmd) >= limits
+    saturated = _saturated(run)
     power = np.abs(run.tau * run.qvel[:, 3:])
     energy = float(power.sum() * dt)
     distance = float(run.qpos[-1, 0] - run.qpos[0, 0])
-    ref_energy_per_step = cycle.figures.get("energy_per_step")
-    return {
+    steps_done = len(reference.steps) * periods_done if not reference.loop else 2.0 * periods_done
+    scuffs.sort(key=lambda s: s["start_s"])
+    out = {
         "fell": run.fell,
         "fall_time_s": run.fall_time,
         "fall_period": None if run.fall_time is None else run.fall_time / period.period,
@@ -139,9 +171,9 @@ def run_metrics(run: SimRun) -> dict:
         "periods_commanded": run.settings.periods,
         "periods_walked": periods_done,
         "simulated_time_s": t_run,
-        "speed": {"commanded_m_s": float(cycle.speed), "achieved_m_s": float(speed),
+        "speed": {"commanded_m_s": reference.speed, "achieved_m_s": float(speed),
                   "reference_m_s": float(ref_speed), "over_s": span,
-                  "ratio": float(speed / cycle.speed)},
+                  "ratio": float(speed / reference.speed)},
         "tracking": {"max_abs_rad": float(abs_err.max()),
                      "rms_rad": float(np.sqrt(np.mean(err ** 2))),
                      "worst_joint": JOINT_NAMES[int(abs_err.max(axis=0).argmax())],
@@ -158,10 +190,10 @@ def run_metrics(run: SimRun) -> dict:
             "scuffs": {"count": len(scuffs),
                        "first_s": scuffs[0]["start_s"] if scuffs else None,
                        "max_impulse_Ns": max((s["impulse_Ns"] for s in scuffs), default=0.0),
-                       "events": sorted(scuffs, key=lambda s: s["start_s"])[:50]},
+                       "events": scuffs[:50]},
             "peak_normal_force_ratio": {"simulated": float(foot_fz.sum(axis=1).max() / weight),
-                                        "reference": float(cycle.figures.get(
-                                            "peak_normal_force_ratio", float("nan")))},
+                                        "reference": float(
+                                            reference.forces[:, 1::2].sum(axis=1).max() / weight)},
         },
         "torque": {
             "peak_abs_Nm": dict(zip(JOINT_NAMES, map(float, np.abs(run.tau).max(axis=0)))),
@@ -171,8 +203,11 @@ def run_metrics(run: SimRun) -> dict:
             "saturated_steps": int(saturated.any(axis=1).sum()),
         },
         "energy": {"total_J": energy,
-                   "per_step_J": energy / max(2.0 * periods_done, 1e-9),
+                   "per_step_J": energy / max(steps_done, 1e-9),
                    "per_meter_J_m": energy / distance if distance > 0 else None,
-                   "reference_per_step_J": ref_energy_per_step},
+                   "reference_per_step_J": reference.energy_per_step},
         "wall_time_s": run.wall_time_s,
     }
+    if not reference.loop:
+        out["steps"] = step_metrics(run, slip_speed.sum(axis=1), scuffs)
+    return out

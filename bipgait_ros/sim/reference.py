@@ -13,6 +13,10 @@ lays a :class:`~bipgait_ros.export.ros_convention.RosPeriod` out as MuJoCo vecto
 
 and the foot wrenches (sole frame, about the sole origin) as world forces applied at
 the sole sites.
+
+What a run tracks is a :class:`Reference`: the served period of a gait (looped, as the
+node streams a gait) or of a whole walk (played once, as a walk's bag holds it), built
+by the same export function the node's stream and the bags use.
 """
 from __future__ import annotations
 
@@ -20,7 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bipgait_ros.export.ros_convention import RosPeriod
+from bipgait_ros.export.ros_convention import RosPeriod, ros_period_from_cycle, ros_period_from_walk
+from bipgait_ros.gait.verify import FORCE_SWAP
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,6 +61,74 @@ def mujoco_trajectory(period: RosPeriod) -> MujocoTrajectory:
         phase=np.asarray(period.phase),
         step_index=np.asarray(period.step_index),
     )
+
+
+@dataclass(frozen=True, eq=False)
+class Reference:
+    """A served reference and what a run is judged against.
+
+    ``period``: the RosPeriod the node streams; ``loop``: a gait's period repeats (base
+    advancing two step lengths a period), a walk's is played once. ``steps``: the paper
+    steps it is made of, in order (a cycle: the cycle twice; a walk: its ``Step``\ s),
+    the first with paper leg 1 = right leg. ``forces`` (M, 8): the reference's world
+    ground forces at the period's samples, right foot's heel (x, y), toe (x, y), then the
+    left foot's. ``label`` names it in captions; ``kinds`` the kind of each step.
+    """
+
+    period: RosPeriod
+    loop: bool
+    steps: tuple
+    forces: np.ndarray
+    label: str
+    kinds: tuple
+
+    @property
+    def robot(self):
+        return self.period.robot
+
+    @property
+    def speed(self) -> float:
+        """The commanded speed: the gait's, or the walk's mean speed."""
+        return float(self.period.speed)
+
+    @property
+    def t_ss(self) -> float:
+        """The shortest single support of its steps (s)."""
+        return float(min(s.t_ss for s in self.steps))
+
+    @property
+    def step_starts(self) -> np.ndarray:
+        """Time of each step's start within the period (s)."""
+        return np.concatenate([[0.0], np.cumsum([s.step_time for s in self.steps])[:-1]])
+
+    @property
+    def energy_per_step(self) -> float:
+        return float(np.mean([s.figures["energy_per_step"] for s in self.steps]))
+
+
+def _world_forces(steps) -> np.ndarray:
+    """(M, 8) the steps' contact forces, physical right foot first, junction samples once
+    (as ``ros_period_from_walk`` lays out the samples: step k has leg 1 = right for even k)."""
+    parts = []
+    for k, step in enumerate(steps):
+        f = np.asarray(step.forces, dtype=float)
+        parts.append((f if k % 2 == 0 else f[:, list(FORCE_SWAP)])[0 if k == 0 else 1:])
+    return np.concatenate(parts)
+
+
+def cycle_reference(cycle) -> Reference:
+    """A gait (``GaitCycle``) as the node streams it: its two-step period, looped."""
+    steps = (cycle, cycle)
+    return Reference(ros_period_from_cycle(cycle), True, steps, _world_forces(steps),
+                     f"{cycle.speed:.2f} m/s gait", ("cycle", "cycle"))
+
+
+def walk_reference(walk) -> Reference:
+    """A walk (``gait.walk.Walk``) as its bag holds it: all its steps, once."""
+    steps = tuple(walk.steps)
+    kinds = tuple(s.kind for s in steps)
+    return Reference(ros_period_from_walk(steps, walk.x_offsets), False, steps, _world_forces(steps),
+                     f"walk of {len(steps)} steps ({' '.join(k[0].upper() for k in kinds)})", kinds)
 
 
 def apply_sole_wrenches(mujoco, model, data, sole_sites, wrenches, qfrc: np.ndarray) -> None:

@@ -15,7 +15,7 @@ from matplotlib.figure import Figure
 from bipgait_ros.export.animation import ANIMATION_FILE, Walker, write_animation
 from bipgait_ros.export.files import atomic_write_text
 # _save: the gait plots' atomic PNG writer, shared rather than copied
-from bipgait_ros.export.plots import LEG_COLOURS, two_step_period
+from bipgait_ros.export.plots import LEG_COLOURS
 from bipgait_ros.export.plots import _save as _save_png
 from bipgait_ros.export.ros_convention import JOINT_NAMES
 from bipgait_ros.sim.reference import paper_q
@@ -31,11 +31,24 @@ SIDE_NAMES = {"l": "left", "r": "right"}
 def _caption(run: SimRun, metrics: dict) -> str:
     s = run.settings
     g = s.gains
-    fate = (f"FELL at {metrics['fall_time_s']:.2f} s (period {metrics['fall_period']:.1f})"
-            if run.fell else f"walked {s.periods} periods")
-    return (f"V = {run.cycle.speed:.3f} m/s, {fate}; Kp {g.kp}, Kd {g.kd}, trunk "
+    if run.fell:
+        fate = (f"FELL at {metrics['fall_time_s']:.2f} s" + (f" (period {metrics['fall_period']:.1f})"
+                                                            if run.reference.loop else ""))
+    else:
+        fate = f"walked {s.periods} periods" if run.reference.loop else "walked it to the end"
+    what = (f"V = {run.reference.speed:.3f} m/s, {fate}" if run.reference.loop else
+            f"{run.reference.label}, mean {run.reference.speed:.3f} m/s, {fate}")
+    return (f"{what}; Kp {g.kp}, Kd {g.kd}, trunk "
             f"({g.trunk_kp:g}, {g.trunk_kd:g}); dt {s.model.timestep * 1e3:g} ms, solref "
             f"{s.model.solref}, {s.model.cone} cone")
+
+
+def _mark_steps(run: SimRun, axes) -> None:
+    """A walk's step boundaries as thin vertical lines."""
+    if not run.reference.loop:
+        for ax in axes.ravel():
+            for t in run.reference.step_starts[1:]:
+                ax.axvline(t, color="0.6", lw=0.6, ls=":")
 
 
 def joints_figure(run: SimRun, metrics: dict) -> Figure:
@@ -51,6 +64,7 @@ def joints_figure(run: SimRun, metrics: dict) -> Figure:
         ax.grid(True, lw=0.4, alpha=0.5)
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
+    _mark_steps(run, axes)
     axes[0, 0].legend(fontsize=8, loc="upper right")
     tr = metrics["tracking"]
     fig.suptitle("Reference vs simulated joints (ROS sign convention)\n" + _caption(run, metrics)
@@ -60,11 +74,13 @@ def joints_figure(run: SimRun, metrics: dict) -> Figure:
 
 
 def reference_forces(run: SimRun) -> np.ndarray:
-    """(K, 8) the reference's ground forces at the run's instants, period looped: the
-    cycle's FORCE_NAMES layout with "f1" the right foot and "f2" the left (world axes)."""
-    tp = two_step_period(run.cycle)
-    local = np.mod(run.t, tp.t[-1])
-    return np.column_stack([np.interp(local, tp.t, tp.forces[:, c]) for c in range(8)])
+    """(K, 8) the reference's ground forces at the run's instants (a gait's period
+    looped): the cycle's FORCE_NAMES layout with "f1" the right foot and "f2" the left
+    (world axes)."""
+    ref = run.reference
+    t = ref.period.t
+    local = np.mod(run.t, t[-1]) if ref.loop else run.t
+    return np.column_stack([np.interp(local, t, ref.forces[:, c]) for c in range(8)])
 
 
 def reference_foot_forces(run: SimRun) -> np.ndarray:
@@ -79,7 +95,7 @@ def forces_figure(run: SimRun, metrics: dict) -> Figure:
     ref = reference_foot_forces(run)
     f = run.point_force
     sim = np.stack([f[:, 0] + f[:, 1], f[:, 2] + f[:, 3]], axis=1)  # (K, 2 feet, 3)
-    weight = run.cycle.robot.weight
+    weight = run.reference.robot.weight
     fig = Figure(figsize=(12.0, 8.0), layout="constrained")
     axes = fig.subplots(2, 2, sharex=True)
     for i, side in enumerate(("l", "r")):
@@ -96,6 +112,7 @@ def forces_figure(run: SimRun, metrics: dict) -> Figure:
             ax.legend(fontsize=8, loc="upper right")
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
+    _mark_steps(run, axes)
     c = metrics["contact"]
     fig.suptitle("Ground reaction on each foot: reference vs simulated (world axes; weight "
                  "dashed)\n" + _caption(run, metrics)
@@ -106,14 +123,17 @@ def forces_figure(run: SimRun, metrics: dict) -> Figure:
 
 
 ANIMATION_MAX_PERIODS = 2
+ANIMATION_MAX_S = 10.0
+"""s of a walk drawn at most (its first ones, or the last before a fall)."""
 
 
 def write_gif(run: SimRun, path: Path):
     """animation.gif (``export.animation``): the simulated robot (solid, its ground forces
     on the heel and toe spheres as arrows) over the reference (dashed, its forces), in
-    real time over the first ANIMATION_MAX_PERIODS periods, or the last ones before a
-    fall."""
-    span = ANIMATION_MAX_PERIODS * run.period.period
+    real time over the first ANIMATION_MAX_PERIODS periods of a gait or ANIMATION_MAX_S
+    of a walk, or the last ones before a fall."""
+    ref = run.reference
+    span = ANIMATION_MAX_PERIODS * run.period.period if ref.loop else min(run.period.period, ANIMATION_MAX_S)
     t_end = run.duration
     start = max(0.0, t_end - span) if run.fell else 0.0
     step = max(1, int(round(0.005 / run.dt)))  # 200 Hz is plenty for 25 frames/s
@@ -128,10 +148,9 @@ def write_gif(run: SimRun, path: Path):
                forces=reference_forces(run)[k], leg_names=legs),
     ]
     fate = f", falls at {run.fall_time:.2f} s" if run.fell else ""
-    return write_animation(path, run.cycle.robot, walkers, start=start,
+    return write_animation(path, ref.robot, walkers, start=start,
                            duration=min(span, t_end - start),
-                           title=f"BIP tracking its {run.cycle.speed:.2f} m/s gait in MuJoCo"
-                           f"{fate} (real time)")
+                           title=f"BIP tracking its {ref.label} in MuJoCo{fate} (real time)")
 
 
 def write_outputs(run: SimRun, metrics: dict, out_dir, extra: dict | None = None,
@@ -139,7 +158,7 @@ def write_outputs(run: SimRun, metrics: dict, out_dir, extra: dict | None = None
     """sim.json (``metrics`` plus the settings and ``extra``), the plots and the GIF."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    doc = {"speed": float(run.cycle.speed), "settings": run.settings.as_dict(),
+    doc = {"speed": run.reference.speed, "settings": run.settings.as_dict(),
            "robot_sha256": run.biped.robot_sha256, **(extra or {}), "result": metrics}
     atomic_write_text(out / SIM_FILE, json.dumps(doc, indent=2) + "\n")
     paths = [out / SIM_FILE, _save_png(joints_figure(run, metrics), out / JOINTS_FILE),

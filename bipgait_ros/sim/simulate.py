@@ -1,8 +1,11 @@
-"""N gait periods of closed-loop tracking in MuJoCo, from the reference's initial state.
+"""Closed-loop tracking in MuJoCo, from the reference's initial state: N periods of a
+gait, or a whole walk.
 
-The reference is the served period (:func:`ros_convention.ros_period_from_cycle`: two
-steps, legs swapped each step, world shifted by the step length), looped with the base
-advancing two step lengths per period (:func:`ros_convention.sample`). Every contact
+The reference (:class:`~.reference.Reference`) is what the node streams: a gait's
+served period (:func:`ros_convention.ros_period_from_cycle`: two steps, legs swapped
+each step, world shifted by the step length), looped with the base advancing two step
+lengths per period, or a walk's steps (:func:`ros_convention.ros_period_from_walk`),
+once; both sampled by :func:`ros_convention.sample`, as the stream is. Every contact
 sphere stays live at all times: nothing is switched by the reference's schedule, so a
 swing foot that scuffs the ground is seen to scuff.
 
@@ -18,11 +21,11 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from bipgait_ros.export.ros_convention import RosPeriod, ros_period_from_cycle, sample
+from bipgait_ros.export.ros_convention import RosPeriod, sample
 from bipgait_ros.gait.cycle import GaitCycle
 from bipgait_ros.sim.controller import TrackingController, TrackingGains
 from bipgait_ros.sim.model import CONTACT_POINTS, BipedModel, ModelSettings, SimSettingsError, build
-from bipgait_ros.sim.reference import MujocoTrajectory, mujoco_trajectory
+from bipgait_ros.sim.reference import MujocoTrajectory, Reference, cycle_reference, mujoco_trajectory
 
 
 @dataclass(frozen=True)
@@ -30,6 +33,7 @@ class SimSettings:
     """Everything a run depends on besides the reference gait."""
 
     periods: int = 10
+    """Periods of a gait; a walk is played once (periods = 1)."""
     model: ModelSettings = field(default_factory=ModelSettings)
     gains: TrackingGains = field(default_factory=TrackingGains)
     fall_drop: float = 0.15
@@ -61,8 +65,7 @@ class SimRun:
     toe points are.
     """
 
-    cycle: GaitCycle
-    period: RosPeriod
+    reference: Reference
     settings: SimSettings
     biped: BipedModel
     t: np.ndarray
@@ -78,6 +81,10 @@ class SimRun:
     fall_time: float | None
     fall_reason: str
     wall_time_s: float
+
+    @property
+    def period(self) -> RosPeriod:
+        return self.reference.period
 
     @property
     def dt(self) -> float:
@@ -104,23 +111,28 @@ def contact_point_forces(mujoco, m, d, geom_point: dict[int, int], out: np.ndarr
         out[k] += sign * (c.frame.reshape(3, 3).T @ local[:3])
 
 
-def simulate(cycle: GaitCycle, settings: SimSettings = SimSettings(),
+def simulate(gait: GaitCycle | Reference, settings: SimSettings = SimSettings(),
              biped: BipedModel | None = None) -> SimRun:
-    """Track ``cycle``'s period for ``settings.periods`` periods; stops at a fall."""
+    """Track a gait (a ``GaitCycle``: its period for ``settings.periods`` periods) or a
+    :class:`Reference` (a walk: once, ``settings.periods`` = 1); stops at a fall."""
     import time
 
     import mujoco
 
     start = time.perf_counter()
-    biped = biped or build(cycle.robot, settings.model)
+    reference = gait if isinstance(gait, Reference) else cycle_reference(gait)
+    if not reference.loop and settings.periods != 1:
+        raise SimSettingsError(f"a walk is simulated once, from its first step to its last: periods "
+                               f"must be 1, got {settings.periods}")
+    biped = biped or build(reference.robot, settings.model)
     if biped.settings != settings.model:
         raise SimSettingsError("the given model was built with other ModelSettings")
     m = biped.model
     d = mujoco.MjData(m)
-    period = ros_period_from_cycle(cycle)
+    period = reference.period
     dt = settings.model.timestep
     n = int(round(settings.periods * period.period / dt))
-    ref = mujoco_trajectory(sample(period, np.arange(n) * dt, loop=True))
+    ref = mujoco_trajectory(sample(period, np.arange(n) * dt, loop=reference.loop))
     controller = TrackingController(settings.gains, biped)
 
     geom_point = {g: CONTACT_POINTS.index(p) for g, p in biped.contact_geoms().items()}
@@ -163,7 +175,7 @@ def simulate(cycle: GaitCycle, settings: SimSettings = SimSettings(),
     rows = k if fell else n
     cut = lambda a: a[:rows]  # noqa: E731 - one slice for every log
     return SimRun(
-        cycle=cycle, period=period, settings=settings, biped=biped,
+        reference=reference, settings=settings, biped=biped,
         t=np.arange(rows) * dt, qpos=cut(qpos), qvel=cut(qvel),
         ref=MujocoTrajectory(**{f: cut(getattr(ref, f)) for f in ref.__dataclass_fields__}),
         tau_cmd=cut(tau_cmd), tau=cut(tau), point_force=cut(force),
