@@ -768,6 +768,9 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--kd", type=_floats((1, 3)), default=DEFAULT_KD, metavar="KD[,KD,KD]",
                    help="joint damping N m s/rad, one value or hip,knee,ankle (default "
                    + ",".join(f"{v:g}" for v in DEFAULT_KD) + ")")
+    p.add_argument("--gain-scale", type=_floats((1, 3)), default=(1.0,), metavar="S[,S,S]",
+                   help="multiply Kp by S (one value or hip,knee,ankle) and Kd by sqrt(S), which "
+                   "keeps each joint's damping ratio (default 1; docs/SIMULATION.md)")
     p.add_argument("--trunk-kp", type=float, default=DEFAULT_TRUNK[0],
                    help="trunk pitch correction on the stance hips, N m/rad (default "
                    f"{DEFAULT_TRUNK[0]:g}; 0 = joint PD alone)")
@@ -789,6 +792,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
+    from bipgait_ros.gait.seeds import find_seed_table
     from bipgait_ros.gait.solve import GaitSolver
     from bipgait_ros.model.robot import RobotConfigError, load_robot
     from bipgait_ros.service.settings import packaged_robot_file
@@ -811,7 +815,8 @@ def run_simulate(args: argparse.Namespace) -> int:
             model=ModelSettings(timestep=args.timestep, solref=tuple(args.solref), cone=args.cone),
             gains=TrackingGains(kp=args.kp if len(args.kp) == 3 else args.kp[0],
                                 kd=args.kd if len(args.kd) == 3 else args.kd[0],
-                                trunk_kp=args.trunk_kp, trunk_kd=args.trunk_kd))
+                                trunk_kp=args.trunk_kp, trunk_kd=args.trunk_kd
+                                ).scaled(args.gain_scale if len(args.gain_scale) == 3 else args.gain_scale[0]))
     except (ImportError, SimSettingsError) as exc:
         return fail(str(exc))
     if args.speed is not None and not args.speed > 0:
@@ -836,8 +841,9 @@ def run_simulate(args: argparse.Namespace) -> int:
         what = f"walk {args.walk} ({len(walk.steps)} steps, {walk.duration:.2f} s)"
     else:
         solver = GaitSolver(robot, options)
+        seeds, _ = find_seed_table(robot.source_sha256, options, solver.nlp)  # as `bipgait solve`
         try:
-            cycle = solve_and_verify(solver, args.speed).cycle
+            cycle = solve_and_verify(solver, args.speed, seeds=seeds).cycle
         except GaitFailure as exc:
             return fail(f"no verified gait: {exc}", EXIT_FOR_FAILURE.get(exc.reason, EXIT_FAILED))
         run, metrics, extra = check_gait(cycle, settings, biped, solver.options.as_dict())

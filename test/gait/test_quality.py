@@ -69,11 +69,18 @@ def test_paper_preset_reproduces_the_former_optimum(paper):
     assert paper.figures["J"] == pytest.approx(PAPER_COARSE_J, rel=1e-6)
 
 
-def test_clearance_profile_keeps_heel_and_toe_above_the_margin(robot, paper):
+@pytest.fixture(scope="module")
+def profile(robot):
+    """The paper's formulation with the defaults' clearance profile (height, windows, back-off)."""
+    o = GaitOptions()
+    return solve(robot, swing_clearance="profile", clearance_height=o.clearance_height,
+                 clearance_window=o.clearance_window, clearance_backoff=o.clearance_backoff)
+
+
+def test_clearance_profile_keeps_heel_and_toe_above_the_margin(robot, paper, profile):
     o = GaitOptions()
     margin, window = o.clearance_height, o.clearance_window
-    cycle = solve(robot, swing_clearance="profile", clearance_height=margin, clearance_window=window,
-                  clearance_backoff=o.clearance_backoff)
+    cycle = profile
     heights, tau = swing_heights(robot, cycle)
     inside = (tau >= window) & (tau <= 1.0 - window)
     assert heights[:, inside].min() >= margin
@@ -84,6 +91,29 @@ def test_clearance_profile_keeps_heel_and_toe_above_the_margin(robot, paper):
     old, _ = swing_heights(robot, paper)
     old_tau = (paper.t[paper.phase == SINGLE_SUPPORT] - paper.t_ds) / paper.t_ss
     assert old[:, (old_tau >= window) & (old_tau <= 1.0 - window)].min() < margin  # what changed
+
+
+def lowest_in_window(robot, cycle) -> float:
+    """The swing heel's and toe's lowest height above the clearance margin where the
+    profile is at full height (outside the lift-off and touch-down windows), m."""
+    o = GaitOptions()
+    heights, tau = swing_heights(robot, cycle)
+    inside = (tau >= o.clearance_window) & (tau <= 1.0 - o.clearance_window)
+    return float(heights[:, inside].min() - o.clearance_height)
+
+
+def test_clearance_backoff_raises_the_swing_foot_where_the_clearance_is_active(robot, profile):
+    """The back-off is what the NLP adds to the profile at its own check instants: with it
+    the swing foot passes that much higher where the clearance holds it, so the 1 kHz grid
+    between the instants never shows it below the margin; without it the foot sits on the
+    margin (and may dip below it between instants, within 0.5 mm)."""
+    o = GaitOptions()
+    bare = solve(robot, swing_clearance="profile", clearance_height=o.clearance_height,
+                 clearance_window=o.clearance_window, clearance_backoff=0.0)
+    lowest = {0.0: lowest_in_window(robot, bare), o.clearance_backoff: lowest_in_window(robot, profile)}
+    assert abs(lowest[0.0]) < 5e-4  # active: on the margin, to the check grid's resolution
+    assert lowest[o.clearance_backoff] >= 0.0
+    assert lowest[o.clearance_backoff] - lowest[0.0] == pytest.approx(o.clearance_backoff, abs=1e-3)
 
 
 def contact_margins(robot, solution, nlp) -> float:
