@@ -15,7 +15,8 @@ One command writes both tables (JSON rows and a Markdown table each) into --out:
   setting varied at a time around the defaults: Kp scaled for all joints on a grid
   fine enough to show where the walking range ends (Kd scaled by the square root,
   keeping each joint's damping ratio), the ankle's gain alone, the time step, the
-  contact time constant (solref), the friction cone.
+  contact time constant (solref), the friction cone, and the two ends of the gain
+  window with each of those settings.
 
     .venv/bin/python benchmarks/bench_sim.py --out docs/results/sim            # both
     .venv/bin/python benchmarks/bench_sim.py --only robustness --trunk-kp 2000 ...
@@ -47,6 +48,9 @@ from bipgait_ros.sim.simulate import SimSettings  # noqa: E402
 
 KP_SCALES = (0.5, 0.6, 0.7, 1.0, 1.4, 2.0, 2.8, 3.4, 4.0, 5.6)
 ANKLE_SCALES = (0.5, 2.0, 4.0)
+EDGE_SCALES = (0.7, 2.8)
+"""The lowest and highest Kp scales that walk at both 0.4 and 1.3 m/s at the default
+settings (measured 2026-12-17), tried with every other setting."""
 TIMESTEPS = (0.00025, 0.0005, 0.001)
 TIMECONSTS = (0.005, 0.01, 0.02, 0.04)
 CONES = ("pyramidal", "elliptic")
@@ -109,6 +113,13 @@ def variants(base: SimSettings):
         yield "contact", f"solref {tc:g} s", replace(base, model=replace(m, solref=(tc, m.solref[1])))
     for cone in CONES:
         yield "cone", cone, replace(base, model=replace(m, cone=cone))
+    # the ends of the gain window shared by 0.4 and 1.3 m/s, with each other setting
+    others = [(f"{dt * 1e3:g} ms", replace(m, timestep=dt)) for dt in TIMESTEPS if dt != m.timestep]
+    others += [(f"solref {tc:g} s", replace(m, solref=(tc, m.solref[1]))) for tc in TIMECONSTS if tc != m.solref[0]]
+    others += [(cone, replace(m, cone=cone)) for cone in CONES if cone != m.cone]
+    for s in EDGE_SCALES:
+        for label, model in others:
+            yield "Kp and setting", f"x{s:g}, {label}", replace(base, gains=g.scaled(s), model=model)
 
 
 def md_table(header: list[str], rows: list[list[str]]) -> str:

@@ -38,7 +38,7 @@ def _caption(run: SimRun, metrics: dict) -> str:
         fate = f"walked {s.periods} periods" if run.reference.loop else "walked it to the end"
     what = (f"V = {run.reference.speed:.3f} m/s, {fate}" if run.reference.loop else
             f"{run.reference.label}, mean {run.reference.speed:.3f} m/s, {fate}")
-    return (f"{what}; Kp {g.kp}, Kd {g.kd}, trunk "
+    return (f"{what}\nKp {g.kp}, Kd {g.kd}, trunk "
             f"({g.trunk_kp:g}, {g.trunk_kd:g}); dt {s.model.timestep * 1e3:g} ms, solref "
             f"{s.model.solref}, {s.model.cone} cone")
 

@@ -93,27 +93,29 @@ def test_clearance_profile_keeps_heel_and_toe_above_the_margin(robot, paper, pro
     assert old[:, (old_tau >= window) & (old_tau <= 1.0 - window)].min() < margin  # what changed
 
 
-def lowest_in_window(robot, cycle) -> float:
-    """The swing heel's and toe's lowest height above the clearance margin where the
-    profile is at full height (outside the lift-off and touch-down windows), m."""
+def clearance_margin(robot, cycle) -> float:
+    """The swing heel's and toe's lowest height, per unit of the clearance profile's ramp,
+    above clearance_height, m: 0 where a foot sits on the profile, b where it keeps b
+    (raised by the ramp, as the NLP raises it) above; on the 1 kHz samples where the
+    ramp is at least half way up (it vanishes at lift-off and touch-down)."""
     o = GaitOptions()
     heights, tau = swing_heights(robot, cycle)
-    inside = (tau >= o.clearance_window) & (tau <= 1.0 - o.clearance_window)
-    return float(heights[:, inside].min() - o.clearance_height)
+    ramp = clearance_profile(tau, 1.0, o.clearance_window)
+    up = ramp >= 0.5
+    return float((heights[:, up] / ramp[up]).min() - o.clearance_height)
 
 
 def test_clearance_backoff_raises_the_swing_foot_where_the_clearance_is_active(robot, profile):
-    """The back-off is what the NLP adds to the profile at its own check instants: with it
-    the swing foot passes that much higher where the clearance holds it, so the 1 kHz grid
-    between the instants never shows it below the margin; without it the foot sits on the
-    margin (and may dip below it between instants, within 0.5 mm)."""
+    """The back-off is what the NLP adds to the profile's height at its check instants:
+    without it the swing heel sits on the profile where the clearance binds (in the
+    touch-down ramp at 1.3 m/s) and may dip below it between the instants; with it the
+    foot passes the back-off higher there, and the 1 kHz grid shows no violation."""
     o = GaitOptions()
     bare = solve(robot, swing_clearance="profile", clearance_height=o.clearance_height,
                  clearance_window=o.clearance_window, clearance_backoff=0.0)
-    lowest = {0.0: lowest_in_window(robot, bare), o.clearance_backoff: lowest_in_window(robot, profile)}
-    assert abs(lowest[0.0]) < 5e-4  # active: on the margin, to the check grid's resolution
-    assert lowest[o.clearance_backoff] >= 0.0
-    assert lowest[o.clearance_backoff] - lowest[0.0] == pytest.approx(o.clearance_backoff, abs=1e-3)
+    assert clearance_margin(robot, bare) == pytest.approx(0.0, abs=2e-4)
+    assert clearance_margin(robot, profile) == pytest.approx(o.clearance_backoff, abs=2e-4)
+    assert profile.verification["max_violation"]["swing_clearance"] == 0.0
 
 
 def contact_margins(robot, solution, nlp) -> float:

@@ -114,3 +114,17 @@ def test_the_trunk_correction_holds_the_trunk(cycle_04):
             for tk in (0.0, 8000.0)}
     err = {tk: np.abs(r.qpos[:, 2] - r.ref.qpos[:, 2]).max() for tk, r in runs.items()}
     assert err[8000.0] < 0.5 * err[0.0], err
+
+
+@pytest.mark.parametrize("speed", [0.4, 1.3])
+def test_the_defaults_walk_ten_periods(served, speed):
+    """Issue 11's criterion at the defaults (gait options, controller, model): the served
+    gait walks 10 periods at the commanded speed, no torque at its limit. The gain and
+    settings ranges around it are benchmarks/bench_sim.py's (docs/SIMULATION.md)."""
+    run = simulate(served(speed).cycle, SimSettings())
+    m = run_metrics(run)
+    assert not m["fell"], m["fall_reason"]
+    assert m["periods_walked"] == pytest.approx(10.0, abs=1e-3)
+    assert m["speed"]["ratio"] == pytest.approx(1.0, abs=0.03)
+    assert m["tracking"]["max_abs_rad"] < 0.1
+    assert m["torque"]["saturated_steps"] == 0
