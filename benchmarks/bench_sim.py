@@ -14,7 +14,7 @@ One command writes both tables (JSON rows and a Markdown table each) into --out:
 * ``robustness``: at --robustness-speeds (default 0.4 and 1.3 m/s), defaults only, one
   setting varied at a time around the defaults: Kp scaled for all joints on a grid
   fine enough to show where the walking range ends (Kd scaled by the square root,
-  keeping each joint's damping ratio), the ankle's gain alone, the time step, the
+  keeping each joint's damping ratio), the ankle's gain alone, hip and knee alone, the time step, the
   contact time constant (solref), the friction cone, and the two ends of the gain
   window with each of those settings.
 
@@ -48,6 +48,7 @@ from bipgait_ros.sim.simulate import SimSettings  # noqa: E402
 
 KP_SCALES = (0.5, 0.6, 0.7, 1.0, 1.4, 2.0, 2.8, 3.4, 4.0, 5.6)
 ANKLE_SCALES = (0.5, 2.0, 4.0)
+HIP_KNEE_SCALES = (0.5, 4.0, 5.6)
 EDGE_SCALES = (0.7, 2.8)
 """The lowest and highest Kp scales that walk at both 0.4 and 1.3 m/s at the default
 settings (measured 2026-12-17), tried with every other setting."""
@@ -107,6 +108,9 @@ def variants(base: SimSettings):
     for s in ANKLE_SCALES:
         gains = g.scaled((1.0, 1.0, s))
         yield "ankle Kp", f"x{s:g} (ankle {gains.kp[2]:g})", replace(base, gains=gains)
+    for s in HIP_KNEE_SCALES:
+        gains = g.scaled((s, s, 1.0))
+        yield "hip/knee Kp", f"x{s:g} (hip/knee {gains.kp[0]:g})", replace(base, gains=gains)
     for dt in TIMESTEPS:
         yield "timestep", f"{dt * 1e3:g} ms", replace(base, model=replace(m, timestep=dt))
     for tc in TIMECONSTS:
