@@ -94,7 +94,7 @@ def step_metrics(run: SimRun, slip_speed: np.ndarray, scuffs: list[dict]) -> lis
         step = ref.steps[k]
         row = {"index": k, "kind": ref.kinds[k], "from_speed": step.from_speed, "to_speed": step.to_speed,
                "start_s": float(a), "end_s": float(b),
-               "completed": bool(run.duration >= b - 0.5 * dt and not (run.fell and run.fall_time < b))}
+               "completed": bool(run.duration >= b - 0.5 * dt)}  # a run ends at its fall
         if j > i:
             err = run.qpos[i:j, 3:] - run.ref.qpos[i:j, 3:]
             row |= {"max_abs_error_rad": float(np.abs(err).max()),
@@ -161,7 +161,7 @@ def run_metrics(run: SimRun) -> dict:
     power = np.abs(run.tau * run.qvel[:, 3:])
     energy = float(power.sum() * dt)
     distance = float(run.qpos[-1, 0] - run.qpos[0, 0])
-    steps_done = len(reference.steps) * periods_done if not reference.loop else 2.0 * periods_done
+    steps_done = len(reference.steps) * periods_done
     scuffs.sort(key=lambda s: s["start_s"])
     out = {
         "fell": run.fell,

@@ -69,7 +69,7 @@ class Reference:
 
     ``period``: the RosPeriod the node streams; ``loop``: a gait's period repeats (base
     advancing two step lengths a period), a walk's is played once. ``steps``: the paper
-    steps it is made of, in order (a cycle: the cycle twice; a walk: its ``Step``\ s),
+    steps it is made of, in order (a cycle: the cycle twice; a walk: its ``Step`` objects),
     the first with paper leg 1 = right leg. ``forces`` (M, 8): the reference's world
     ground forces at the period's samples, right foot's heel (x, y), toe (x, y), then the
     left foot's. ``label`` names it in captions; ``kinds`` the kind of each step.

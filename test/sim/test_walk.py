@@ -34,8 +34,13 @@ def test_a_walk_of_cycle_steps_tracks_the_looped_gait(cycle_walk, cycle_04):
     run, metrics, extra = check_walk(cycle_walk)
     looped = simulate(cycle_04, SimSettings(periods=2))
     assert run.t.shape == looped.t.shape
-    for field in ("qpos", "qvel", "ctrl", "wrench", "contact"):
+    for field in ("qpos", "qvel", "ctrl", "wrench"):
         assert np.allclose(getattr(run.ref, field), getattr(looped.ref, field), atol=1e-8), field
+    # contact flags take the nearest sample: half-way between two (times summed over other
+    # steps) they may differ by rounding, only next to a switch
+    differ = np.flatnonzero((run.ref.contact != looped.ref.contact).any(axis=1))
+    switches = np.flatnonzero(np.diff(looped.ref.contact.astype(int), axis=0).any(axis=1))
+    assert all(np.abs(switches - k).min() <= 1 for k in differ), differ
     assert not run.fell and not looped.fell
     # the same reference to 1e-9 N m gives the same motion up to the contacts' sensitivity
     assert np.abs(run.qpos - looped.qpos).max() < 0.01
