@@ -46,12 +46,12 @@ from bipgait_ros.sim.check import check_gait  # noqa: E402
 from bipgait_ros.sim.controller import DEFAULT_TRUNK, TrackingGains  # noqa: E402
 from bipgait_ros.sim.simulate import SimSettings  # noqa: E402
 
-KP_SCALES = (0.5, 0.6, 0.7, 1.0, 1.4, 2.0, 2.8, 3.4, 4.0, 5.6)
+KP_SCALES = (0.5, 0.6, 0.7, 0.8, 1.0, 1.4, 2.0, 2.8, 3.2, 3.4, 4.0, 5.6)
 ANKLE_SCALES = (0.5, 2.0, 4.0)
 HIP_KNEE_SCALES = (0.5, 4.0, 5.6)
-EDGE_SCALES = (0.7, 2.8)
+EDGE_SCALES = (0.7, 0.8, 2.8)
 """The lowest and highest Kp scales that walk at both 0.4 and 1.3 m/s at the default
-settings (measured 2026-12-17), tried with every other setting."""
+settings (x0.7, x2.8; measured 2026-12-17), and x0.8, tried with every other setting."""
 TIMESTEPS = (0.00025, 0.0005, 0.001)
 TIMECONSTS = (0.005, 0.01, 0.02, 0.04)
 CONES = ("pyramidal", "elliptic")
