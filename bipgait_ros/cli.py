@@ -197,6 +197,11 @@ def run_solve(args: argparse.Namespace) -> int:
         if getattr(args, name) < 3:
             return fail("out_of_range", f"--{name.replace('_', '-')} {getattr(args, name)}: "
                         "each phase needs at least 3 knots")
+    try:  # before the output directory: bad options leave nothing behind
+        options = gait_options_from(args, max_iter=args.max_iter, closure=args.closure,
+                                    force_split=args.force_split)
+    except ValueError as exc:
+        return fail("out_of_range", str(exc))
     out = Path(args.out)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -211,11 +216,6 @@ def run_solve(args: argparse.Namespace) -> int:
     except (OSError, RobotConfigError) as exc:
         print(f"bipgait solve: cannot load the robot file: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    try:
-        options = gait_options_from(args, max_iter=args.max_iter, closure=args.closure,
-                                    force_split=args.force_split)
-    except ValueError as exc:
-        return fail("out_of_range", str(exc))
     warm = None
     if args.warm_start:
         try:
