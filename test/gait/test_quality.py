@@ -69,11 +69,18 @@ def test_paper_preset_reproduces_the_former_optimum(paper):
     assert paper.figures["J"] == pytest.approx(PAPER_COARSE_J, rel=1e-6)
 
 
-def test_clearance_profile_keeps_heel_and_toe_above_the_margin(robot, paper):
+@pytest.fixture(scope="module")
+def profile(robot):
+    """The paper's formulation with the defaults' clearance profile (height, windows, back-off)."""
+    o = GaitOptions()
+    return solve(robot, swing_clearance="profile", clearance_height=o.clearance_height,
+                 clearance_window=o.clearance_window, clearance_backoff=o.clearance_backoff)
+
+
+def test_clearance_profile_keeps_heel_and_toe_above_the_margin(robot, paper, profile):
     o = GaitOptions()
     margin, window = o.clearance_height, o.clearance_window
-    cycle = solve(robot, swing_clearance="profile", clearance_height=margin, clearance_window=window,
-                  clearance_backoff=o.clearance_backoff)
+    cycle = profile
     heights, tau = swing_heights(robot, cycle)
     inside = (tau >= window) & (tau <= 1.0 - window)
     assert heights[:, inside].min() >= margin
@@ -84,6 +91,31 @@ def test_clearance_profile_keeps_heel_and_toe_above_the_margin(robot, paper):
     old, _ = swing_heights(robot, paper)
     old_tau = (paper.t[paper.phase == SINGLE_SUPPORT] - paper.t_ds) / paper.t_ss
     assert old[:, (old_tau >= window) & (old_tau <= 1.0 - window)].min() < margin  # what changed
+
+
+def clearance_margin(robot, cycle) -> float:
+    """The swing heel's and toe's lowest height, per unit of the clearance profile's ramp,
+    above clearance_height, m: 0 where a foot sits on the profile, b where it keeps b
+    (raised by the ramp, as the NLP raises it) above; on the 1 kHz samples where the
+    ramp is at least half way up (it vanishes at lift-off and touch-down)."""
+    o = GaitOptions()
+    heights, tau = swing_heights(robot, cycle)
+    ramp = clearance_profile(tau, 1.0, o.clearance_window)
+    up = ramp >= 0.5
+    return float((heights[:, up] / ramp[up]).min() - o.clearance_height)
+
+
+def test_clearance_backoff_raises_the_swing_foot_where_the_clearance_is_active(robot, profile):
+    """The back-off is what the NLP adds to the profile's height at its check instants:
+    without it the swing heel sits on the profile where the clearance binds (in the
+    touch-down ramp at 1.3 m/s) and may dip below it between the instants; with it the
+    foot passes the back-off higher there, and the 1 kHz grid shows no violation."""
+    o = GaitOptions()
+    bare = solve(robot, swing_clearance="profile", clearance_height=o.clearance_height,
+                 clearance_window=o.clearance_window, clearance_backoff=0.0)
+    assert clearance_margin(robot, bare) == pytest.approx(0.0, abs=2e-4)
+    assert clearance_margin(robot, profile) == pytest.approx(o.clearance_backoff, abs=2e-4)
+    assert profile.verification["max_violation"]["swing_clearance"] == 0.0
 
 
 def contact_margins(robot, solution, nlp) -> float:
