@@ -359,6 +359,11 @@ def add_seeds_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-polish", action="store_true",
                    help="keep the sweep's optima as they are (default: also solve every speed cold and "
                    "warm from its neighbours, keeping the lowest verified J)")
+    p.add_argument("--cold-speeds", help="polish with cold solves only at these speeds (START:STOP:STEP or "
+                   "a comma list; default: every speed)")
+    p.add_argument("--passes", type=int, default=2, help="polish passes of neighbour warm starts (default 2)")
+    p.add_argument("--from-table", metavar="FILE", help="start from this seed table's optima instead of a sweep "
+                   "(then polish them)")
     p.set_defaults(handler=run_seeds)
     return p
 
@@ -367,7 +372,7 @@ def run_seeds(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from bipgait_ros.gait.atlas import parse_speeds
-    from bipgait_ros.gait.seeds import build_seed_table, table_file_name
+    from bipgait_ros.gait.seeds import SeedTable, build_seed_table, options_sha256, table_file_name
     from bipgait_ros.gait.solve import GaitSolver
     from bipgait_ros.model.robot import RobotConfigError, load_robot
     from bipgait_ros.service.settings import packaged_robot_file
@@ -376,15 +381,23 @@ def run_seeds(args: argparse.Namespace) -> int:
         speeds = parse_speeds(args.speeds)
         if len(speeds) < 2 or min(speeds) <= 0:
             raise ValueError("give two or more positive speeds")
+        cold = parse_speeds(args.cold_speeds) if args.cold_speeds else None
         robot = load_robot(args.robot or packaged_robot_file())
         options = gait_options_from(args)
+        start_from = SeedTable.load(Path(args.from_table)) if args.from_table else None
     except (ValueError, OSError, RobotConfigError) as exc:
         print(f"bipgait seeds: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if start_from is not None and (start_from.model_sha256, start_from.options_sha256) != (
+            robot.source_sha256, options_sha256(options)):
+        print(f"bipgait seeds: {args.from_table} was made for another robot file or other options",
+              file=sys.stderr)
         return EXIT_USAGE
     solver = GaitSolver(robot, options)
     try:
         table, failures = build_seed_table(solver, speeds, args.start_speed,
-                                           log=lambda m: print(m, file=sys.stderr), polish=not args.no_polish)
+                                           log=lambda m: print(m, file=sys.stderr), polish=not args.no_polish,
+                                           cold_speeds=cold, start_from=start_from, passes=args.passes)
     except RuntimeError as exc:
         print(f"bipgait seeds: {exc}", file=sys.stderr)
         return EXIT_FAILED

@@ -145,23 +145,37 @@ def find_seed_table(model_sha256: str, options: GaitOptions, nlp: GaitNLP,
                    f"{table.speeds[0]:.2f}-{table.speeds[-1]:.2f} m/s")
 
 
-def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8,
-                     log=print, polish: bool = True) -> tuple[SeedTable, list[str]]:
-    """Sweep ``speeds`` as ``bipgait atlas`` does; the verified optima make the table.
+def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8, log=print,
+                     polish: bool = True, cold_speeds: list[float] | None = None,
+                     start_from: "SeedTable | None" = None, passes: int = 2) -> tuple[SeedTable, list[str]]:
+    """Sweep ``speeds`` as ``bipgait atlas`` does (or, with ``start_from``, take that
+    table's optima, each re-solved from itself and verified); the verified optima make
+    the table.
 
-    With ``polish`` each speed is also solved cold and then warm from its neighbours'
-    entries, and the lowest verified J is kept (:func:`polish_optima`): with the
-    gait-quality defaults one warm-start chain from 0.8 m/s ended on a branch 20 % above
-    the cold optimum at 0.4 m/s (J 1376 against 1146), and a table is only worth what its
-    entries are. Returns the table and the failures (speeds left out of it).
+    With ``polish`` the speeds of ``cold_speeds`` (default: all) are also solved cold and
+    every speed warm from its neighbours' entries, and the lowest verified J is kept
+    (:func:`polish_optima`): with the gait-quality defaults one warm-start chain from
+    0.8 m/s ended on a branch 20 % above the cold optimum at 0.4 m/s (J 1376 against
+    1146), and a table is only worth what its entries are. Returns the table and the
+    failures (speeds left out of it).
     """
     from bipgait_ros.gait.atlas import sweep
+    from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
 
-    atlas = sweep(solver, speeds, start_speed, log=log)
-    best = {e.speed: e.result for e in atlas.entries if e.result is not None}
-    failures = {e.speed: f"{e.speed:.3f} m/s: {e.failure}" for e in atlas.entries if e.result is None}
+    best, failures = {}, {}
+    if start_from is None:
+        atlas = sweep(solver, speeds, start_speed, log=log)
+        best = {e.speed: e.result for e in atlas.entries if e.result is not None}
+        failures = {e.speed: f"{e.speed:.3f} m/s: {e.failure}" for e in atlas.entries if e.result is None}
+    else:
+        for v in speeds:
+            try:
+                best[v] = solve_and_verify(solver, v, seeds=start_from, retry_cold=False)
+            except (GaitFailure, ValueError) as exc:
+                failures[v] = f"{v:.3f} m/s: {exc}"
     if polish:
-        polish_optima(solver, sorted(e.speed for e in atlas.entries), best, log)
+        polish_optima(solver, sorted(speeds), best, log, passes=passes,
+                      cold_speeds=sorted(speeds) if cold_speeds is None else cold_speeds)
     failures = [f for v, f in sorted(failures.items()) if v not in best]
     if len(best) < 2:
         raise RuntimeError("fewer than two speeds solved; no seed table: " + "; ".join(failures))
@@ -172,14 +186,15 @@ def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8,
         lam_x=np.array([s.lam_x for s in sols]), lam_g=np.array([s.lam_g for s in sols]),
         J=np.array([r.cycle.figures["J"] for r in done]),
         model_sha256=solver.robot.source_sha256, options_sha256=options_sha256(solver.options),
-        start_speed=float(start_speed))
+        start_speed=float(start_speed if start_from is None else start_from.start_speed))
     return table, failures
 
 
-def polish_optima(solver, speeds: list[float], best: dict, log=print, passes: int = 2) -> None:
-    """Improve ``best`` ({speed: GaitResult}) in place: a cold solve at every speed, then
-    up to ``passes`` passes up and down the speeds warm-starting each from its
-    neighbours' entries; a verified result with a lower J replaces the entry."""
+def polish_optima(solver, speeds: list[float], best: dict, log=print, passes: int = 2,
+                  cold_speeds: list[float] = ()) -> None:
+    """Improve ``best`` ({speed: GaitResult}) in place: a cold solve at each of
+    ``cold_speeds``, then up to ``passes`` passes up and down ``speeds`` warm-starting
+    each from its neighbour's entry; a verified result with a lower J replaces the entry."""
     from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
 
     def offer(v, attempt, how):
@@ -190,12 +205,13 @@ def polish_optima(solver, speeds: list[float], best: dict, log=print, passes: in
             return False
         j = result.cycle.figures["J"]
         if v in best and j >= best[v].cycle.figures["J"] * (1 - 1e-9):
+            log(f"{v:.3f} m/s {how}: J {j:.6g}, kept {best[v].cycle.figures['J']:.6g}")
             return False
         log(f"{v:.3f} m/s {how}: J {j:.6g}" + (f" replaces {best[v].cycle.figures['J']:.6g}" if v in best else ""))
         best[v] = result
         return True
 
-    for v in speeds:
+    for v in cold_speeds:
         offer(v, lambda: solve_and_verify(solver, v), "cold")
     for _ in range(passes):
         changed = False
