@@ -46,6 +46,10 @@ PHASES = ("double_support", "single_support")
 SETTLE_MAX_DURATION = 2.0
 """s: the longest final double support of a stop step (it brings the robot to rest)."""
 
+SWITCH_CHECK = 0.125
+"""Share of a check spacing: where a non-periodic step's double support has one more
+check inside each of its ends (``GaitNLP._instants``)."""
+
 OBSTACLE_SCALE = 0.05
 """m: the scale of obstacle margins (eq. 35)."""
 
@@ -379,14 +383,18 @@ class GaitNLP:
         return {k: out[rows, :] for k, rows in self.output_rows[model].items()}
 
     # -- the NLP --------------------------------------------------------------------
-    def _instants(self, knots, checks_per_interval):
-        """Instants of a phase, sorted: uniform checks and the Gauss nodes.
+    def _instants(self, knots, checks_per_interval, near_ends: bool = False):
+        """Instants of a phase, sorted: uniform checks (and, if ``near_ends``, one more
+        check SWITCH_CHECK of a check spacing inside each end) and the Gauss nodes.
 
         Returns (tau, indices of the Gauss nodes in tau, Gauss weights). Every instant
         carries the path constraints; the Gauss nodes also carry the criterion.
         """
         o = self.options
         checks = np.linspace(0.0, 1.0, (knots - 1) * checks_per_interval + 1)
+        if near_ends:
+            inset = SWITCH_CHECK * checks[1]
+            checks = np.concatenate([checks, [inset, 1.0 - inset]])
         nodes, weights = gauss_legendre_points(knots - 1, o.quadrature_per_interval)
         tau = np.concatenate([checks, nodes])
         order = np.argsort(tau, kind="stable")
@@ -411,7 +419,13 @@ class GaitNLP:
         checks = {"double_support": o.checks_per_interval_ds, "single_support": o.checks_per_interval_ss}
         for key in self.phase_keys:
             spline, dim = self.spline(key), len(self.coords(key))
-            tau, gauss, weights = self._instants(spline.n_knots, checks[self.phase_model[key]])
+            # A non-periodic step's double support checks its contact forces just after
+            # the arriving heel touches and just before the leaving toe lifts: the force
+            # there starts from zero in a direction the end states do not fix (a stop
+            # step's final double support broke the friction cone within 0.2 ms of its
+            # heel strike, between the uniform checks).
+            near_ends = not self.kind.periodic and self.phase_model[key] == "double_support"
+            tau, gauss, weights = self._instants(spline.n_knots, checks[self.phase_model[key]], near_ends)
             basis = np.vstack([spline.local_basis(tau, d) for d in (0, 1, 2)])  # (3N, n+2)
             n_c = spline.n_params * dim
             self.lifted[key] = dict(control=slice(offset, offset + n_c), dim=dim, n=len(tau), tau=tau,
@@ -517,7 +531,8 @@ class GaitNLP:
         ds, ss = ({name: ca.horzcat(*[evaluated[key][name] for key in self.phase_keys
                                       if self.phase_model[key] == phase])
                    for name in self.output_rows[phase]} for phase in PHASES)
-        self._add_path_constraints(g, ds, ss)
+        ds_sizes = [self.lifted[key]["n"] for key in self.phase_keys if self.phase_model[key] == "double_support"]
+        self._add_path_constraints(g, ds, ss, ds_sizes)
         self._add_switch_constraints(g, evaluated, p)
         if self.kind.periodic:  # elsewhere l_s is given by the step's neighbours
             g.add("step_length", l_s, o.min_step_length, o.max_step_length)
@@ -570,7 +585,8 @@ class GaitNLP:
         forces = phase["forces"]
         return forces[1, :] + forces[3, :] + forces[5, :] + forces[7, :]
 
-    def _add_path_constraints(self, g, ds, ss):
+    def _add_path_constraints(self, g, ds, ss, ds_sizes):
+        """``ds_sizes``: the instants of each double support, side by side in ``ds``."""
         r, o = self.robot, self.options
         lim = r.limits
         f = r.friction
@@ -589,15 +605,20 @@ class GaitNLP:
                   np.repeat(joint_hi[rear], n, 1))
 
         # Double support (eqs. 27, 31): rows 0-1 front heel F_F, rows 6-7 rear toe F_R.
-        # F_F(0) = 0 and F_R(T_DS) = 0 are equalities (below), so skip those ends here.
+        # F_F(0) = 0 and F_R(T_DS) = 0 are equalities (below), so skip those ends of
+        # every double support here (a stop step has two side by side): with the
+        # back-off, the inequality at such an end would contradict the equality.
+        ends = np.cumsum(ds_sizes)
+        after_start = [k for k in range(ends[-1]) if k not in set(ends - np.asarray(ds_sizes))]
+        before_end = [k for k in range(ends[-1]) if k not in set(ends - 1)]
         forces = ds["forces"] / weight
-        front, rear = forces[0:2, 1:], forces[6:8, :-1]
+        front, rear = forces[0:2, after_start], forces[6:8, before_end]
         for fx, fy in ((front[0, :], front[1, :]), (rear[0, :], rear[1, :])):
             g.add("unilaterality", fy, spare, inf)
             g.add("friction", ca.vertcat(f * fy - fx, f * fy + fx), spare, inf)
         feet = ds["feet"]
-        g.add("foot_ground", feet[3, :-1], 0.0, inf)  # front toe B6 (flat at T_DS)
-        g.add("foot_ground", feet[5, 1:], 0.0, inf)   # rear heel A9 (flat at 0)
+        g.add("foot_ground", feet[3, before_end], 0.0, inf)  # front toe B6 (flat at T_DS)
+        g.add("foot_ground", feet[5, after_start], 0.0, inf)   # rear heel A9 (flat at 0)
 
         # Single support (eqs. 28, 32, 35). At both ends continuity makes one of the
         # stance forces vanish (MODEL.md), so eq. (28) is imposed inside the phase.

@@ -38,7 +38,7 @@ from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, STOP_STEP, GaitNLP, G
 from bipgait_ros.gait.phases import Phases
 from bipgait_ros.gait.pipeline import INFEASIBLE_STATUSES, GaitFailure, GaitResult
 from bipgait_ros.gait.solve import GaitSolution, GaitSolver
-from bipgait_ros.gait.transitions import SWAP, X_M, heel_strike_posture, next_step_frame, toe_off_posture
+from bipgait_ros.gait.transitions import SWAP, X_M, next_step_frame, toe_off_posture
 from bipgait_ros.gait.verify import FORCE_SWAP, U_SWAP, sample_step
 from bipgait_ros.model.dynamics import BipedDynamics
 from bipgait_ros.model.robot import RobotParams
@@ -48,8 +48,32 @@ KINDS = ("start", "cycle", "transition", "stop")
 REST_KNEE_FLEXION = 0.2
 """rad: the rest stance's knees are bent at least this much."""
 
-SETTLE_GUESS_DURATION = 0.6
+SETTLE_GUESS_DURATION = 1.0
 """s: the initial guess's final double support of a stop step."""
+
+GUESS_STOP_TRAVEL = 0.7
+"""The stop step's guessed hip travel in single support, as a share of its capture
+distance v / omega (linear inverted pendulum, omega = sqrt(g / hip height))."""
+
+GUESS_STRIKE_SPEED = 0.25
+"""The stop step's guessed hip speed at its heel strike, as a share of that at toe-off."""
+
+GUESS_STRIKE_FOOT_ANGLE = 0.1
+"""rad: the stop step's guessed landing foot angle (toe up)."""
+
+GUESS_LEG_REACH = 0.97
+"""Share of l_thigh + l_shin: guessed hip heights keep the supporting legs within it
+(the rest stance's knees are nearly straight, and a hip out of the rear leg's reach
+clamps its inverse kinematics, where the joint bounds have no gradient)."""
+
+GUESS_START_DS_SHARE = 0.25
+"""The start step's guessed double support, as a share of its step time."""
+
+GUESS_START_TOE_OFF_ANGLE = -0.2
+"""rad: the start step's guessed rear foot angle at toe-off (heel up)."""
+
+GUESS_SWING_LIFT = 0.06
+"""m: the guessed swing ankle's lift at mid-swing of start and stop steps."""
 
 
 def _num(x) -> np.ndarray:
@@ -201,12 +225,6 @@ def _cycle_parts(solvers: StepSolvers, result: GaitResult) -> dict:
     return {name: w[sl] for name, sl in nlp.slices.items()} | {"x_m": w[nlp.slices["x_b"]][list(X_M)]}
 
 
-def _linear_knots(nlp: GaitNLP, key: str, start, end) -> np.ndarray:
-    """Interior knots on the straight line between two sets of phase coordinates."""
-    tau = nlp.spline(key).knots[1:-1]
-    return np.concatenate([start + s * (end - start) for s in tau])
-
-
 def _bridge_guess(nlp: GaitNLP, a: dict, b: dict) -> np.ndarray:
     """A transition between two cycles: the mean of their steps."""
     w = np.zeros(nlp.n_w)
@@ -215,96 +233,234 @@ def _bridge_guess(nlp: GaitNLP, a: dict, b: dict) -> np.ndarray:
     return w
 
 
-def _start_guess(nlp: GaitNLP, rest: BoundaryState, b: dict) -> np.ndarray:
-    """From rest into gait B: B's step, its double support from the rest posture."""
+def _hermite(start, end, duration: float, t):
+    """Cubic Hermite value and rate at times t from (value, rate) ``start`` to ``end``."""
+    s = np.asarray(t, dtype=float) / duration
+    (x0, v0), (x1, v1) = start, end
+    value = (x0 * (2 * s**3 - 3 * s**2 + 1) + v0 * duration * (s**3 - 2 * s**2 + s)
+             + x1 * (3 * s**2 - 2 * s**3) + v1 * duration * (s**3 - s**2))
+    rate = (x0 * (6 * s**2 - 6 * s) + v0 * duration * (3 * s**2 - 4 * s + 1)
+            + x1 * (6 * s - 6 * s**2) + v1 * duration * (3 * s**2 - 2 * s)) / duration
+    return value, rate
+
+
+class _Motion:
+    """A guessed motion of the hip (x, y) and the trunk angle q3: Hermite pieces joined
+    with continuous values and rates, at the step's times."""
+
+    def __init__(self, nodes):
+        self.nodes = nodes  # [(t, (x, y, q3), (dx, dy, dq3)), ...], increasing t
+
+    def at(self, t: float):
+        """((x, y, q3), their rates) at time t."""
+        k = min(int(np.searchsorted([n[0] for n in self.nodes], t)), len(self.nodes) - 1)
+        (t0, p0, v0), (t1, p1, v1) = self.nodes[max(k - 1, 0)], self.nodes[max(k, 1)]
+        pieces = [_hermite((p0[j], v0[j]), (p1[j], v1[j]), t1 - t0, t - t0) for j in range(3)]
+        return np.array([v for v, _ in pieces]), np.array([r for _, r in pieces])
+
+
+def _leg(kin, hip, ankle) -> list[float]:
+    return [float(a) for a in kin.leg_ik(hip, ankle)]
+
+
+def _reachable(kin, hip, ankles) -> np.ndarray:
+    """The hip lowered, if need be, to keep every ankle within GUESS_LEG_REACH."""
+    reach = GUESS_LEG_REACH * (kin.robot.thigh.length + kin.robot.shin.length)
+    height = min(a[1] + np.sqrt(max(reach**2 - (hip[0] - a[0]) ** 2, 0.0)) for a in ankles)
+    return np.array([hip[0], min(hip[1], height)])
+
+
+def _ss_knots(nlp: GaitNLP, motion: _Motion, t0: float, duration: float, takeoff, landing) -> np.ndarray:
+    """Single-support knots: the stance leg (flat foot, heel at the origin) and the swing
+    leg placed by inverse kinematics, the swing ankle on a lifted path from its take-off
+    to its landing (ankle, foot angle) and the foot turning between them."""
+    kin = nlp.dyn.kin
+    stance = _num(kin.ankle_from_heel(ca.DM([0.0, 0.0]), 0.0))
+    rows = []
+    for tau in nlp.spline_ss.knots[1:-1]:
+        s = 3 * tau**2 - 2 * tau**3
+        pose, _ = motion.at(t0 + tau * duration)
+        hip = _reachable(kin, pose[:2], [stance])
+        swing = takeoff[0] + (landing[0] - takeoff[0]) * s + np.array([0.0, GUESS_SWING_LIFT * np.sin(np.pi * tau)])
+        rows.append([pose[2], *_leg(kin, hip, stance), *_leg(kin, hip, swing),
+                     takeoff[1] + (landing[1] - takeoff[1]) * s])
+    return np.concatenate(rows)
+
+
+def _ds_knots(nlp: GaitNLP, key: str, motion: _Motion, t0: float, duration: float, front, rear,
+              rear_toe: float) -> np.ndarray:
+    """Double-support knots: the front foot turning about its heel at the origin from
+    front[0] to front[1], the rear foot about its toe at (rear_toe, 0) from rear[0] to
+    rear[1], the front leg placed by inverse kinematics (the rear leg is, by the NLP)."""
+    kin = nlp.dyn.kin
+    rows = []
+    for tau in nlp.spline(key).knots[1:-1]:
+        s = 3 * tau**2 - 2 * tau**3
+        pose, _ = motion.at(t0 + tau * duration)
+        q6, q9 = front[0] + (front[1] - front[0]) * s, rear[0] + (rear[1] - rear[0]) * s
+        ankle = _num(kin.ankle_from_heel(ca.DM([0.0, 0.0]), q6))
+        hip = _reachable(kin, pose[:2], [ankle, _num(kin.ankle_from_toe(ca.DM([rear_toe, 0.0]), q9))])
+        rows.append([pose[2], *_leg(kin, hip, ankle), q6, q9])
+    return np.concatenate(rows)
+
+
+def _start_guess(nlp: GaitNLP, rest: BoundaryState, exit_: BoundaryState) -> np.ndarray:
+    """From rest into gait B: the hip accelerating uniformly from rest to B's state at
+    (f) (a cubic, which with zero start rate is x0 + D s^2), the rear foot rising on its
+    toe in double support, then swinging to where B's front heel lands."""
+    kin = nlp.dyn.kin
+    l_f, l_b = nlp.robot.foot_geometry.sole_length, exit_.l_rear
+    q_f, dq_f = (_num(v) for v in next_step_frame(exit_.q, exit_.dq, l_b))
+    distance = max(q_f[0] - rest.q[0], 0.05)
+    step_time = float(np.clip(2.0 * distance / max(dq_f[0], 0.05), 0.5, 2.5))
+    t_ds = GUESS_START_DS_SHARE * step_time
+    motion = _Motion([(0.0, rest.q[:3], np.zeros(3)), (step_time, q_f[:3], dq_f[:3])])
+    pose_m, rate_m = motion.at(t_ds)
+    stance = _num(kin.ankle_from_heel(ca.DM([0.0, 0.0]), 0.0))
+    q9m = GUESS_START_TOE_OFF_ANGLE
     w = np.zeros(nlp.n_w)
-    for name in ("t_ss", "x_m", "ss_knots"):
-        w[nlp.slices[name]] = b[name]
-    w[nlp.slices["t_ds"]] = 0.3
-    q_m, _ = toe_off_posture(nlp.dyn.kin, b["x_m"], 0.0)
-    coords = list(nlp.ds_coords)
-    w[nlp.slices["ds_knots"]] = _linear_knots(nlp, "double_support", rest.q[coords], _num(q_m)[coords])
-    return w
+    w[nlp.slices["t_ds"]], w[nlp.slices["t_ss"]] = t_ds, step_time - t_ds
+    w[nlp.slices["x_m"]] = [pose_m[2], *_leg(kin, pose_m[:2], stance), q9m, *rate_m]
+    w[nlp.slices["ds_knots"]] = _ds_knots(nlp, "double_support", motion, 0.0, t_ds, (0.0, 0.0), (0.0, q9m),
+                                          l_f - rest.l_rear)
+    takeoff = (_num(kin.ankle_from_toe(ca.DM([l_f - rest.l_rear, 0.0]), q9m)), q9m)
+    landing = (_num(kin.ankle_from_heel(ca.DM([l_b, 0.0]), q_f[8])), q_f[8])
+    w[nlp.slices["ss_knots"]] = _ss_knots(nlp, motion, t_ds, step_time - t_ds, takeoff, landing)
+    return np.clip(w, nlp.lbz[: nlp.n_w], nlp.ubz[: nlp.n_w])
 
 
 def _stop_guess(nlp: GaitNLP, a: dict, rest: BoundaryState, l_rear: float) -> np.ndarray:
-    """From gait A into rest: A's double support, a swing to beside the stance foot,
-    a heel strike from the rest posture, straight lines in between."""
+    """From gait A into rest: A's double support, then the hip decelerating uniformly in
+    single support over GUESS_STOP_TRAVEL of its capture distance (beyond the stance
+    heel: coming to rest from A's toe-off speed takes a forward sway), landing beside
+    the stance foot toe up by GUESS_STRIKE_FOOT_ANGLE, and settling back into the rest
+    posture in the final double support."""
     kin = nlp.dyn.kin
+    l_f = nlp.robot.foot_geometry.sole_length
     w = np.zeros(nlp.n_w)
-    for name in ("t_ds", "t_ss", "x_m", "ds_knots"):
+    for name in ("t_ds", "x_m", "ds_knots"):
         w[nlp.slices[name]] = a[name]
-    w[nlp.slices["t_ds_2"]] = SETTLE_GUESS_DURATION
-    x_i = np.concatenate([rest.q[2:5], [0.05, 0.05, 0.0, 0.0]])
-    w[nlp.slices["x_i"]] = x_i
-    q_m, _ = toe_off_posture(kin, a["x_m"], l_rear)
-    q_i, dq_i = heel_strike_posture(kin, x_i, 0.0)
-    q_f, _ = next_step_frame(q_i, dq_i, 0.0)
-    ss = list(nlp.coords("single_support"))
-    w[nlp.slices["ss_knots"]] = _linear_knots(nlp, "single_support", _num(q_m)[ss], _num(q_f)[ss])
-    ds = list(nlp.ds_coords)
-    w[nlp.slices["ds_2_knots"]] = _linear_knots(nlp, "double_support_2", _num(q_i)[ds], rest.q[ds])
+    t_ds, t_settle = float(a["t_ds"][0]), SETTLE_GUESS_DURATION
+    q_m, dq_m = (_num(v) for v in toe_off_posture(kin, a["x_m"], l_rear))
+    v_m = max(dq_m[0], 0.05)
+    omega = np.sqrt(nlp.robot.gravity / q_m[1])
+    v_i = GUESS_STRIKE_SPEED * v_m
+    strike = np.array([q_m[0] + GUESS_STOP_TRAVEL * v_m / omega, 0.5 * (q_m[1] + rest.q[1]),
+                       0.5 * (q_m[2] + rest.q[2])])
+    t_ss = float(np.clip(2.0 * (strike[0] - q_m[0]) / (v_m + v_i), 0.2, 1.5))
+    q6i = GUESS_STRIKE_FOOT_ANGLE
+    landing = (_num(kin.ankle_from_heel(ca.DM([0.0, 0.0]), q6i)), q6i)
+    stance = _num(kin.ankle_from_heel(ca.DM([0.0, 0.0]), 0.0))
+    strike[:2] = _reachable(kin, strike[:2], [landing[0], stance])
+    motion = _Motion([(t_ds, q_m[:3], dq_m[:3]), (t_ds + t_ss, strike, np.array([v_i, 0.0, 0.0])),
+                      (t_ds + t_ss + t_settle, rest.q[:3], np.zeros(3))])
+    pose_i, rate_i = motion.at(t_ds + t_ss)
+    takeoff = (_num(kin.ankle_from_toe(ca.DM([l_f - l_rear, 0.0]), q_m[8])), q_m[8])
+    w[nlp.slices["t_ss"]], w[nlp.slices["t_ds_2"]] = t_ss, t_settle
+    w[nlp.slices["ss_knots"]] = _ss_knots(nlp, motion, t_ds, t_ss, takeoff, landing)
+    # the final double support is in its own frame (legs swapped; l_s = 0: no shift)
+    w[nlp.slices["x_i"]] = [pose_i[2], *_leg(kin, pose_i[:2], landing[0]), q6i, *rate_i]
+    w[nlp.slices["ds_2_knots"]] = _ds_knots(nlp, "double_support_2", motion, t_ds + t_ss, t_settle,
+                                            (q6i, 0.0), (0.0, 0.0), l_f)
     return np.clip(w, nlp.lbz[: nlp.n_w], nlp.ubz[: nlp.n_w])
 
 
 # -- solving -------------------------------------------------------------------------------
-def _solve_bounded(solver: GaitSolver, kind: str, from_speed: float, to_speed: float, p, w0, origin: str,
-                   warm: Step | None = None) -> Step:
-    """One bounded or stop step from w0 (or warm from an earlier step of the same NLP),
-    verified; :class:`GaitFailure` if not."""
-    nlp = solver.nlp
-    multipliers = None
-    label = f"{kind} {from_speed:.3f} -> {to_speed:.3f} m/s"
-    if warm is not None:
-        w0 = np.clip(warm.solution.z[: nlp.n_w], nlp.lbz[: nlp.n_w], nlp.ubz[: nlp.n_w])
-        multipliers = (warm.solution.lam_x, warm.solution.lam_g)
-        origin = f"warm start from the {warm.kind} {warm.from_speed:.3f} -> {warm.to_speed:.3f} m/s"
-    solution = solver.solve_parameters(p, nlp.lift(w0, p), origin, multipliers)
-    rep = solution.report
+@dataclass
+class StepProblem:
+    """A non-periodic step to solve: its kind and speeds, the solver of its NLP, the NLP
+    parameter p (its boundary states, :func:`~bipgait_ros.gait.nlp.boundary_parameters`)
+    and an initial guess w0 with where it came from."""
+
+    kind: str
+    from_speed: float
+    to_speed: float
+    solver: GaitSolver
+    p: np.ndarray
+    w0: np.ndarray
+    origin: str
+
+    @property
+    def label(self) -> str:
+        return f"{self.kind} {self.from_speed:.3f} -> {self.to_speed:.3f} m/s"
+
+
+def transition_problem(solvers: StepSolvers, a: GaitResult, b: GaitResult) -> StepProblem:
+    """From gait A's end state to gait B's start state (l_s = l_B)."""
+    entry, exit_ = (BoundaryState.at_start(r.cycle, r.cycle.step_length) for r in (a, b))
+    p = boundary_parameters(entry.l_rear, exit_.l_rear, entry.triple(), exit_.triple())
+    solver = solvers.get(BOUNDED_STEP)
+    w0 = _bridge_guess(solver.nlp, _cycle_parts(solvers, a), _cycle_parts(solvers, b))
+    return StepProblem("transition", a.cycle.speed, b.cycle.speed, solver, p, w0, "mean of the two cycles")
+
+
+def start_problem(solvers: StepSolvers, b: GaitResult) -> StepProblem:
+    """From the rest stance into gait B's start state."""
+    rest = solvers.rest()
+    exit_ = BoundaryState.at_start(b.cycle, b.cycle.step_length)
+    p = boundary_parameters(0.0, exit_.l_rear, rest.triple(), exit_.triple())
+    solver = solvers.get(BOUNDED_STEP)
+    return StepProblem("start", 0.0, b.cycle.speed, solver, p, _start_guess(solver.nlp, rest, exit_),
+                       "hip accelerating from rest into the gait's start state")
+
+
+def stop_problem(solvers: StepSolvers, a: GaitResult) -> StepProblem:
+    """From gait A's end state into the rest stance (in the final double support's
+    frame: the landed foot is the front one)."""
+    rest = solvers.rest()
+    entry = BoundaryState.at_start(a.cycle, a.cycle.step_length)
+    p = boundary_parameters(entry.l_rear, 0.0, entry.triple(), rest.triple())
+    solver = solvers.get(STOP_STEP)
+    return StepProblem("stop", a.cycle.speed, 0.0, solver, p,
+                       _stop_guess(solver.nlp, _cycle_parts(solvers, a), rest, entry.l_rear),
+                       "the cycle's double support, the hip decelerating to rest")
+
+
+def step_from_solution(problem: StepProblem, solution: GaitSolution) -> Step:
+    """The verified step of an optimum of ``problem``; :class:`GaitFailure` if IPOPT
+    did not succeed or the 1 kHz verification fails."""
+    nlp, p, rep = problem.solver.nlp, problem.p, solution.report
     if not rep.success:
         reason = "infeasible" if rep.status in INFEASIBLE_STATUSES else "solver_failure"
-        raise GaitFailure(reason, f"no feasible optimum for the {label}: {rep.status} after {rep.iterations} "
-                          f"iterations, {rep.solve_time_s:.1f} s ({origin})", solution)
+        raise GaitFailure(reason, f"no feasible optimum for the {problem.label}: {rep.status} after "
+                          f"{rep.iterations} iterations, {rep.solve_time_s:.1f} s ({solution.initial_guess})", solution)
     samples, figures, verification = sample_step(nlp, solution.z, p)
     if not verification["passed"]:
-        raise GaitFailure("verification_failed", f"the {label} violates constraints on the 1 kHz grid: "
+        raise GaitFailure("verification_failed", f"the {problem.label} violates constraints on the 1 kHz grid: "
                           + "; ".join(verification["failures"]), solution)
     data = nlp.evaluate_spline_data(solution.z[: nlp.n_w], p)
     b = nlp.boundary(p)
-    step = Step(kind, from_speed, to_speed, nlp.robot, float(b["l_s"]), tuple(data[1]), samples["t"],
-                samples["phase"], samples["q"], samples["dq"], samples["ddq"], samples["u"], samples["forces"],
-                figures, verification, solution)
+    step = Step(problem.kind, problem.from_speed, problem.to_speed, nlp.robot, float(b["l_s"]), tuple(data[1]),
+                samples["t"], samples["phase"], samples["q"], samples["dq"], samples["ddq"], samples["u"],
+                samples["forces"], figures, verification, solution)
     step.entry = BoundaryState.at_start(step, float(b["l_rear"]))
     step.exit = BoundaryState.after(step, step.step_length)
     return step
 
 
+def solve_problem(problem: StepProblem, warm: GaitSolution | None = None, on_progress=None) -> Step:
+    """IPOPT on ``problem`` from its guess, or warm from an earlier optimum of the same
+    NLP (its unknowns and multipliers), verified; :class:`GaitFailure` if not."""
+    nlp, w0, origin, multipliers = problem.solver.nlp, problem.w0, problem.origin, None
+    if warm is not None:
+        w0 = np.clip(warm.z[: nlp.n_w], nlp.lbz[: nlp.n_w], nlp.ubz[: nlp.n_w])
+        multipliers = (warm.lam_x, warm.lam_g)
+        origin = f"warm start from {warm.notes.get('label', warm.initial_guess)}"
+    solution = problem.solver.solve_parameters(problem.p, nlp.lift(w0, problem.p), origin, multipliers, on_progress)
+    solution.notes["label"] = problem.label
+    return step_from_solution(problem, solution)
+
+
 def solve_transition(solvers: StepSolvers, a: GaitResult, b: GaitResult, warm: Step | None = None) -> Step:
     """The optimal step from gait A's end state to gait B's start state (l_s = l_B)."""
-    entry, exit_ = (BoundaryState.at_start(r.cycle, r.cycle.step_length) for r in (a, b))
-    p = boundary_parameters(entry.l_rear, exit_.l_rear, entry.triple(), exit_.triple())
-    w0 = _bridge_guess(solvers.get(BOUNDED_STEP).nlp, _cycle_parts(solvers, a), _cycle_parts(solvers, b))
-    return _solve_bounded(solvers.get(BOUNDED_STEP), "transition", a.cycle.speed, b.cycle.speed, p, w0,
-                          "mean of the two cycles", warm)
+    return solve_problem(transition_problem(solvers, a, b), warm.solution if warm is not None else None)
 
 
 def solve_start(solvers: StepSolvers, b: GaitResult, warm: Step | None = None) -> Step:
     """The optimal first step from the rest stance into gait B's start state."""
-    rest = solvers.rest()
-    exit_ = BoundaryState.at_start(b.cycle, b.cycle.step_length)
-    p = boundary_parameters(0.0, exit_.l_rear, rest.triple(), exit_.triple())
-    w0 = _start_guess(solvers.get(BOUNDED_STEP).nlp, rest, _cycle_parts(solvers, b))
-    return _solve_bounded(solvers.get(BOUNDED_STEP), "start", 0.0, b.cycle.speed, p, w0,
-                          "the cycle's step from the rest posture", warm)
+    return solve_problem(start_problem(solvers, b), warm.solution if warm is not None else None)
 
 
 def solve_stop(solvers: StepSolvers, a: GaitResult, warm: Step | None = None) -> Step:
     """The optimal last step from gait A's end state into the rest stance."""
-    rest = solvers.rest()
-    entry = BoundaryState.at_start(a.cycle, a.cycle.step_length)
-    # the rest stance in the final double support's frame: the landed foot is the front one
-    p = boundary_parameters(entry.l_rear, 0.0, entry.triple(), rest.triple())
-    nlp = solvers.get(STOP_STEP).nlp
-    w0 = _stop_guess(nlp, _cycle_parts(solvers, a), rest, entry.l_rear)
-    return _solve_bounded(solvers.get(STOP_STEP), "stop", a.cycle.speed, 0.0, p, w0,
-                          "the cycle's double support, straight lines to rest", warm)
+    return solve_problem(stop_problem(solvers, a), warm.solution if warm is not None else None)

@@ -23,7 +23,10 @@ import numpy as np
 
 from bipgait_ros.gait.nlp import GaitOptions
 from bipgait_ros.gait.pipeline import GaitFailure, GaitResult, solve_and_verify
-from bipgait_ros.gait.steps import BoundaryState, Step, StepSolvers, solve_start, solve_stop, solve_transition
+from bipgait_ros.gait.seeds import find_seed_table
+from bipgait_ros.gait.step_cache import PARAMETER_TOLERANCE, StepStore, step_key
+from bipgait_ros.gait.steps import (BoundaryState, Step, StepProblem, StepSolvers, solve_problem, start_problem,
+                                    step_from_solution, stop_problem, transition_problem)
 from bipgait_ros.gait.verify import TOLERANCES
 
 JUNCTION_FAMILIES = ("state_jump", "acceleration_jump", "torque_jump", "force_jump")
@@ -156,18 +159,24 @@ class WalkPlanner:
     ``min_speed``/``max_speed``: the commandable range; ``speed_resolution``: the grid
     on which cycles are solved (commands are rounded to it); ``max_speed_change``: the
     largest speed change one transition step is asked to make (larger changes are chained;
-    a failed transition is split in two as well).
+    a failed transition is split in two as well). ``store``: a persistent
+    :class:`~bipgait_ros.gait.step_cache.StepStore` of solved steps (default: the
+    packaged steps only, nothing written). Cycles start from the packaged seed table
+    where it fits (``seeds.py``), else from the nearest cycle solved.
     """
 
     def __init__(self, solvers: StepSolvers, min_speed: float = 0.2, max_speed: float = 1.6,
-                 speed_resolution: float = 0.1, max_speed_change: float = 0.2, log=lambda msg: None):
+                 speed_resolution: float = 0.1, max_speed_change: float = 0.2, log=lambda msg: None,
+                 store: StepStore | None = None):
         self.solvers = solvers
         self.min_speed, self.max_speed = min_speed, max_speed
         self.resolution, self.max_change = speed_resolution, max_speed_change
         self.log = log
+        self.store = store if store is not None else StepStore()
         self.cycles: dict[float, GaitResult] = {}
         self.transitions: dict[tuple, Step] = {}
         self.failed: dict[tuple, str] = {}
+        self._seeds = None
 
     # -- caches ---------------------------------------------------------------------------
     def key(self, kind: str, from_speed: float, to_speed: float) -> tuple:
@@ -188,45 +197,76 @@ class WalkPlanner:
 
     def cycle(self, speed: float) -> GaitResult:
         if speed not in self.cycles:
+            if self._seeds is None:
+                self._seeds = find_seed_table(self.solvers.robot.source_sha256, self.solvers.options,
+                                              self.solvers.cycle.nlp)[0] or False
             near = min(self.cycles, key=lambda v: abs(v - speed)) if self.cycles else None
             self.log(f"cycle {speed:.2f} m/s" + (f" (warm from {near:.2f})" if near is not None else " (cold)"))
-            self.cycles[speed] = solve_and_verify(self.solvers.cycle, speed,
+            self.cycles[speed] = solve_and_verify(self.solvers.cycle, speed, seeds=self._seeds or None,
                                                   warm_start=self.cycles[near].solution if near is not None else None)
         return self.cycles[speed]
 
-    def _cached(self, kind: str, a: float, b: float, solve) -> Step:
+    def _stored(self, kind: str, problem: StepProblem, a: float, b: float):
+        """(a verified stored step of this problem or None, a stored optimum to warm-start from or None)."""
+        key = step_key(kind, a, b, self.solvers.robot.source_sha256, self.solvers.options)
+        warm = None
+        for path, solution in self.store.load(key, problem.solver.nlp):
+            if np.abs(solution.parameters - problem.p).max() > PARAMETER_TOLERANCE:
+                warm = warm or solution  # other boundary states (other cycles): a warm start at most
+                continue
+            try:
+                return step_from_solution(problem, solution), None
+            except GaitFailure as exc:
+                self.log(f"stored {problem.label} not used: {exc}")
+        return None, warm
+
+    def _cached(self, kind: str, a: float, b: float, problem) -> Step:
         key = self.key(kind, a, b)
         if key in self.failed:
             raise GaitFailure("infeasible", self.failed[key])
-        if key not in self.transitions:
-            # Start and stop steps warm-start from the cached step of the same kind nearest
-            # in speeds (their guesses from the cycles are poor). Transitions do not: from
-            # the mean of their two cycles 0.4 -> 0.5 m/s took 78 iterations, warm from the
-            # 0.5 -> 0.6 optimum and its multipliers 251 (docs/WALKING.md).
-            same = [s for k, s in self.transitions.items() if k[0] == kind and kind != "transition"]
-            warm = min(same, key=lambda s: abs(s.from_speed - a) + abs(s.to_speed - b)) if same else None
-            self.log(f"{kind} {a:.2f} -> {b:.2f} m/s" + (" (warm)" if warm else ""))
+        if key in self.transitions:
+            return self.transitions[key]
+        problem = problem()
+        step, warm = self._stored(kind, problem, a, b)
+        if step is not None:
+            self.log(f"{problem.label}: stored step")
+            self.transitions[key] = step
+            return step
+        if warm is None and kind != "transition":
+            # Start and stop steps warm-start from the step of the same kind nearest in
+            # speeds (their guesses are poor). Transitions do not: from the mean of their
+            # two cycles 0.4 -> 0.5 m/s took 78 iterations, warm from the 0.5 -> 0.6
+            # optimum and its multipliers 251 (docs/WALKING.md).
+            same = [s for k, s in self.transitions.items() if k[0] == kind]
+            near = min(same, key=lambda s: abs(s.from_speed - a) + abs(s.to_speed - b)) if same else None
+            warm = near.solution if near is not None else None
+        self.log(f"{problem.label}" + (" (warm)" if warm is not None else ""))
+        try:
             try:
-                try:
-                    self.transitions[key] = solve(warm)
-                except GaitFailure:
-                    if warm is None:
-                        raise
-                    self.transitions[key] = solve(None)  # a neighbour's optimum is only a convenience
-            except GaitFailure as exc:
-                self.failed[key] = str(exc)
-                raise
-        return self.transitions[key]
+                step = solve_problem(problem, warm)
+            except GaitFailure:
+                if warm is None:
+                    raise
+                step = solve_problem(problem)  # a neighbour's optimum is only a convenience
+        except GaitFailure as exc:
+            self.failed[key] = str(exc)
+            raise
+        self.transitions[key] = step
+        path = self.store.save(step_key(kind, a, b, self.solvers.robot.source_sha256, self.solvers.options),
+                               step.solution)
+        if path is not None:
+            self.log(f"{problem.label}: stored in {path}")
+        return step
 
     def transition(self, a: float, b: float) -> Step:
         return self._cached("transition", a, b,
-                            lambda warm: solve_transition(self.solvers, self.cycle(a), self.cycle(b), warm))
+                            lambda: transition_problem(self.solvers, self.cycle(a), self.cycle(b)))
 
     def start(self, b: float) -> Step:
-        return self._cached("start", 0.0, b, lambda warm: solve_start(self.solvers, self.cycle(b), warm))
+        return self._cached("start", 0.0, b, lambda: start_problem(self.solvers, self.cycle(b)))
 
     def stop(self, a: float) -> Step:
-        return self._cached("stop", a, 0.0, lambda warm: solve_stop(self.solvers, self.cycle(a), warm))
+        return self._cached("stop", a, 0.0, lambda: stop_problem(self.solvers, self.cycle(a)))
 
     def cycle_step(self, speed: float) -> Step:
         return Step.from_cycle(self.cycle(speed))

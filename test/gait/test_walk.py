@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, STOP_STEP, GaitNLP
+from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, FAMILIES, STOP_STEP, GaitNLP
 from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
 from bipgait_ros.gait.phases import Phases
 from bipgait_ros.gait.steps import BoundaryState, Step, StepSolvers, rest_stance, solve_transition
@@ -35,10 +35,9 @@ def test_step_kinds_share_the_cycle_layout_and_differ_only_at_their_ends():
     assert cycle.slices["x_b"] == slice(2, 16) and cycle.n_p == 1  # FORMULATION 2 unchanged
     assert bounded.phase_keys == ("double_support", "single_support")
     assert stop.phase_keys == ("double_support", "single_support", "double_support_2")
-    for nlp in (cycle, bounded, stop):  # every kind carries every path-constraint family
-        for family in ("unilaterality", "friction", "torque", "joint_bounds", "obstacle", "foot_ground",
-                       "acceleration_continuity", "switch_forces"):
-            assert np.any(nlp.g_family == family), (nlp.kind.name, family)
+    for nlp in (cycle, bounded, stop):  # every kind carries every constraint family
+        for family in FAMILIES:  # but the step length, which a non-periodic step is given
+            assert np.any(nlp.g_family == family) == (family != "step_length" or nlp is cycle), (nlp.kind.name, family)
     # the given ends replace the periodic junction: 5 DS + 6 SS accelerations, no heel force at (i)
     assert (bounded.g_family == "acceleration_continuity").sum() == 7 + 5 + 6
     assert (bounded.g_family == "switch_forces").sum() == 2
