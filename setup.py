@@ -46,7 +46,7 @@ setup(
         ("share/" + package_name + "/urdf", [generated_urdf()]),
     ],
     # The seed table (gait/seeds.py): solved gaits that first solves start from.
-    package_data={package_name: ["data/seeds/*.npz"]},
+    package_data={package_name: ["data/seeds/*.npz", "data/steps/*.npz"]},
     install_requires=["setuptools"],
     # Optional extras, pinned in requirements.txt and installed by scripts/setup.sh too:
     # the MuJoCo closed-loop check (bipgait_ros.sim, `bipgait simulate`, bipgait_sim) and

@@ -1,14 +1,23 @@
-"""Transition steps: solve times (issue 10's benchmark) and the feasibility table.
+"""Transition, start and stop steps: solve times (issue 10's benchmark), the feasibility
+table, and the packaged steps.
 
-Not a test. ``--bench``: cycles at V, V + 0.1 and V + 0.2 m/s, the transition
-V + 0.1 -> V + 0.2 (untimed, the warm source), then the transition V -> V + 0.1 solved
-cold (from the mean of the two cycles) once and warm (from the neighbouring transition's
-optimum and multipliers) --repeats times; median reported. ``--feasibility``: for each
-speed of --speeds, the transitions to the speeds --deltas above and below, each solved
-cold in this process, and whether it gave a verified step (largest change up and down).
+Not a test. Cycles come from the packaged seed table (0-1 iterations each).
 
-    .venv/bin/python benchmarks/bench_walk.py --bench 0.8 --repeats 5 --out benchmarks/results/walk_bench.json
-    .venv/bin/python benchmarks/bench_walk.py --feasibility --speeds 0.4,0.8,1.3 --deltas 0.1,0.2,0.4
+``--bench V``: the transition V -> V + 0.1 m/s solved cold (from the mean of its two
+cycles), warm from the neighbouring transition V + 0.1 -> V + 0.2 (its optimum and IPOPT
+multipliers), and served from a step store (read and re-verified, no solve); each
+--repeats times, medians reported.
+
+``--feasibility``: for each speed of --speeds, the transitions up and down by
+--deltas, nearest first; in each direction the larger changes are tried only while the
+smaller ones pass (the first failure ends that direction). Every transition is cold
+from its two cycles. ``--store DIR`` keeps the verified steps (a later walk reuses them).
+
+``--steps start:0.4,stop:0.4 --store DIR``: solve and store start and stop steps
+(``--store bipgait_ros/data/steps`` makes the packaged ones).
+
+    .venv/bin/python benchmarks/bench_walk.py --bench 0.4 --repeats 5 --out benchmarks/results/walk_bench.json
+    .venv/bin/python benchmarks/bench_walk.py --feasibility --speeds 0.2:1.6:0.1 --deltas 0.1,0.2,0.3,0.4,0.6
 """
 from __future__ import annotations
 
@@ -18,45 +27,62 @@ import json
 import os
 import platform
 import statistics
+import tempfile
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
-def _planner():
+def _planner(store_dir=None):
+    from bipgait_ros.gait.step_cache import StepStore
     from bipgait_ros.gait.steps import StepSolvers
     from bipgait_ros.gait.walk import WalkPlanner
     from bipgait_ros.model.robot import load_robot
 
-    return WalkPlanner(StepSolvers(load_robot()), log=lambda m: print(m, flush=True))
+    return WalkPlanner(StepSolvers(load_robot()), store=StepStore(store_dir, packaged=()),
+                       log=lambda m: print(m, flush=True))
+
+
+def _figures(step) -> dict:
+    r = step.solution.report
+    return {"iterations": r.iterations, "solve_s": r.solve_time_s, "J": step.figures["J"],
+            "durations": list(step.durations), "step_length": step.step_length, "mean_speed": step.figures["speed"],
+            "worst": [step.verification["worst_family"], step.verification["worst_fraction"]]}
 
 
 def bench(speed: float, repeats: int) -> dict:
     from bipgait_ros.gait.nlp import BOUNDED_STEP
-    from bipgait_ros.gait.steps import solve_transition
+    from bipgait_ros.gait.steps import solve_problem, transition_problem
 
-    planner = _planner()
     a, b, c = (round(speed + d, 6) for d in (0.0, 0.1, 0.2))
-    for v in (a, b, c):
-        planner.cycle(v)
-    source = solve_transition(planner.solvers, planner.cycle(b), planner.cycle(c))
-    cold = solve_transition(planner.solvers, planner.cycle(a), planner.cycle(b))
-    warm = [solve_transition(planner.solvers, planner.cycle(a), planner.cycle(b), warm=source) for _ in range(repeats)]
-    times = [s.solution.report.solve_time_s for s in warm]
-    return {
-        "transition": [a, b], "warm_from": [b, c],
-        "cold": {"solve_s": cold.solution.report.solve_time_s, "iterations": cold.solution.report.iterations,
-                 "J": cold.figures["J"]},
-        "warm": {"median_solve_s": statistics.median(times), "solve_s": times,
-                 "iterations": [s.solution.report.iterations for s in warm], "J": warm[0].figures["J"]},
-        "setup_s": planner.solvers.get(BOUNDED_STEP).setup_time_s,
-    }
+    with tempfile.TemporaryDirectory() as store:
+        planner = _planner(store)
+        problem = transition_problem(planner.solvers, planner.cycle(a), planner.cycle(b))
+        source = solve_problem(transition_problem(planner.solvers, planner.cycle(b), planner.cycle(c)))
+        cold = [solve_problem(problem) for _ in range(repeats)]
+        warm = [solve_problem(problem, source.solution) for _ in range(repeats)]
+        planner.store.save(planner.store_key("transition", a, b), cold[0].solution)
+        served = []
+        for _ in range(repeats):
+            started = time.perf_counter()
+            step, _ = planner._stored("transition", problem, a, b)
+            served.append(time.perf_counter() - started)
+        assert step is not None and step.verification["passed"]
+
+    def summary(steps):
+        times = [s.solution.report.solve_time_s for s in steps]
+        return {"median_solve_s": statistics.median(times), "solve_s": times,
+                "iterations": [s.solution.report.iterations for s in steps], "J": steps[0].figures["J"]}
+
+    return {"transition": [a, b], "warm_from": [b, c], "cold": summary(cold), "warm": summary(warm),
+            "stored": {"median_s": statistics.median(served), "s": served},
+            "setup_s": planner.solvers.get(BOUNDED_STEP).setup_time_s}
 
 
-def feasibility(speeds, deltas) -> list[dict]:
+def feasibility(speeds, deltas, store_dir=None) -> list[dict]:
     from bipgait_ros.gait.pipeline import GaitFailure
 
-    planner = _planner()
+    planner = _planner(store_dir)
     rows = []
     for v in speeds:
         row = {"speed": v}
@@ -64,16 +90,15 @@ def feasibility(speeds, deltas) -> list[dict]:
             results = {}
             for d in deltas:
                 to = round(v + sign * d, 6)
-                if not planner.min_speed <= to <= planner.max_speed:
-                    continue
+                if not planner.min_speed - 1e-9 <= to <= planner.max_speed + 1e-9:
+                    break
                 started = time.perf_counter()
                 try:
-                    step = planner.transition(v, to)
-                    results[d] = {"verified": True, "iterations": step.solution.report.iterations,
-                                  "solve_s": step.solution.report.solve_time_s}
+                    results[d] = {"verified": True, **_figures(planner.transition(v, to))}
                 except GaitFailure as exc:
-                    results[d] = {"verified": False, "failure": str(exc)[:200],
+                    results[d] = {"verified": False, "failure": str(exc)[:300],
                                   "elapsed_s": time.perf_counter() - started}
+                    break
             row[name] = results
             ok = [d for d, r in results.items() if r["verified"]]
             row[f"largest_{name}"] = max(ok) if ok else 0.0
@@ -82,22 +107,44 @@ def feasibility(speeds, deltas) -> list[dict]:
     return rows
 
 
+def store_steps(spec: str, store_dir) -> list[dict]:
+    """Solve start:V and stop:V steps into the store."""
+    planner = _planner(store_dir)
+    out = []
+    for item in spec.split(","):
+        kind, v = item.split(":")
+        step = getattr(planner, kind)(float(v))
+        out.append({"kind": kind, "speed": float(v), **_figures(step)})
+        print(json.dumps(out[-1]), flush=True)
+    return out
+
+
+def _speeds(text: str) -> list[float]:
+    if ":" in text:
+        lo, hi, step = (float(x) for x in text.split(":"))
+        return [round(lo + k * step, 6) for k in range(int(round((hi - lo) / step)) + 1)]
+    return [float(v) for v in text.split(",")]
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--bench", type=float, metavar="V", help="time the transition V -> V + 0.1 m/s")
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--feasibility", action="store_true")
-    p.add_argument("--speeds", default="0.4,0.8,1.3")
-    p.add_argument("--deltas", default="0.1,0.2,0.4")
+    p.add_argument("--speeds", default="0.2:1.6:0.1", help="list (0.4,0.8) or range (0.2:1.6:0.1)")
+    p.add_argument("--deltas", default="0.1,0.2,0.3,0.4,0.6")
+    p.add_argument("--steps", help="start and stop steps to solve and store, e.g. start:0.4,stop:0.4")
+    p.add_argument("--store", help="step store directory (written)")
     p.add_argument("--out", help="JSON file for the results")
     args = p.parse_args()
     out = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-           "machine": platform.platform(), "load_before": os.getloadavg()}
+           "machine": platform.platform(), "cpus": os.cpu_count(), "load_before": os.getloadavg()}
     if args.bench is not None:
         out["bench"] = bench(args.bench, args.repeats)
     if args.feasibility:
-        out["feasibility"] = feasibility([float(v) for v in args.speeds.split(",")],
-                                         [float(d) for d in args.deltas.split(",")])
+        out["feasibility"] = feasibility(_speeds(args.speeds), [float(d) for d in args.deltas.split(",")], args.store)
+    if args.steps:
+        out["steps"] = store_steps(args.steps, args.store)
     out["load_after"] = os.getloadavg()
     text = json.dumps(out, indent=2)
     print(text)

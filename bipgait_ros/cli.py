@@ -512,6 +512,9 @@ def add_walk_parser(subparsers) -> argparse.ArgumentParser:
                    help="largest speed change one transition step is asked to make; larger "
                    "changes are chained (default 0.2 m/s, measured feasible at 0.4 m/s)")
     p.add_argument("--rate", type=float, default=200.0, help="bag stream rate, Hz (default 200)")
+    p.add_argument("--steps-dir", help="step store: solved start, transition and stop steps are read from "
+                   "and written to it (default: <cache dir>/steps, ~/.cache/bipgait_ros/steps; the "
+                   "packaged steps are read too)")
     p.set_defaults(handler=run_walk)
     return p
 
@@ -519,6 +522,7 @@ def add_walk_parser(subparsers) -> argparse.ArgumentParser:
 def run_walk(args: argparse.Namespace) -> int:
     from bipgait_ros.export.walk import write_walk
     from bipgait_ros.gait.pipeline import GaitFailure
+    from bipgait_ros.gait.step_cache import StepStore
     from bipgait_ros.gait.steps import StepSolvers
     from bipgait_ros.gait.walk import WalkError, WalkPlanner, parse_plan, plan_walk
     from bipgait_ros.model.robot import load_robot
@@ -539,7 +543,8 @@ def run_walk(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     robot = load_robot(args.robot or packaged_robot_file())
     solvers = StepSolvers(robot, options)
-    planner = WalkPlanner(solvers, *planner_speeds, max_speed_change=args.max_speed_change, log=log)
+    store = StepStore(args.steps_dir or defaults.resolved_cache_dir() / "steps")
+    planner = WalkPlanner(solvers, *planner_speeds, max_speed_change=args.max_speed_change, log=log, store=store)
     try:
         walk = plan_walk(planner, plan)
     except ValueError as exc:  # a command out of range, or a step that does not continue the walk

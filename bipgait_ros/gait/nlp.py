@@ -608,14 +608,19 @@ class GaitNLP:
         # F_F(0) = 0 and F_R(T_DS) = 0 are equalities (below), so skip those ends of
         # every double support here (a stop step has two side by side): with the
         # back-off, the inequality at such an end would contradict the equality.
+        # The checks just inside those ends (non-periodic steps, _instants) keep the
+        # back-off in proportion to their distance from the end, where the force is 0.
         ends = np.cumsum(ds_sizes)
-        after_start = [k for k in range(ends[-1]) if k not in set(ends - np.asarray(ds_sizes))]
+        starts = ends - np.asarray(ds_sizes)
+        after_start = [k for k in range(ends[-1]) if k not in set(starts)]
         before_end = [k for k in range(ends[-1]) if k not in set(ends - 1)]
+        near = (set(starts + 1), set(ends - 2)) if not self.kind.periodic else (set(), set())
         forces = ds["forces"] / weight
-        front, rear = forces[0:2, after_start], forces[6:8, before_end]
-        for fx, fy in ((front[0, :], front[1, :]), (rear[0, :], rear[1, :])):
-            g.add("unilaterality", fy, spare, inf)
-            g.add("friction", ca.vertcat(f * fy - fx, f * fy + fx), spare, inf)
+        for fx, fy, cols, inset in ((forces[0, after_start], forces[1, after_start], after_start, near[0]),
+                                    (forces[6, before_end], forces[7, before_end], before_end, near[1])):
+            lb = np.array([spare * SWITCH_CHECK if k in inset else spare for k in cols])
+            g.add("unilaterality", fy, lb, inf)
+            g.add("friction", ca.vertcat(f * fy - fx, f * fy + fx), np.vstack([lb, lb]), inf)
         feet = ds["feet"]
         g.add("foot_ground", feet[3, before_end], 0.0, inf)  # front toe B6 (flat at T_DS)
         g.add("foot_ground", feet[5, after_start], 0.0, inf)   # rear heel A9 (flat at 0)

@@ -225,11 +225,14 @@ def _cycle_parts(solvers: StepSolvers, result: GaitResult) -> dict:
     return {name: w[sl] for name, sl in nlp.slices.items()} | {"x_m": w[nlp.slices["x_b"]][list(X_M)]}
 
 
-def _bridge_guess(nlp: GaitNLP, a: dict, b: dict) -> np.ndarray:
-    """A transition between two cycles: the mean of their steps."""
+def _cycle_guess(nlp: GaitNLP, c: dict) -> np.ndarray:
+    """A transition guessed as the step of one of its cycles. From gait A's step the
+    entry fits exactly; the mean of A's and B's steps, used before, did not work with
+    the gait-quality defaults (0.4 -> 0.5 m/s: IPOPT found the problem locally infeasible
+    after 376 iterations; from A's step 62 iterations to a verified optimum)."""
     w = np.zeros(nlp.n_w)
     for name in ("t_ds", "t_ss", "x_m", "ds_knots", "ss_knots"):
-        w[nlp.slices[name]] = 0.5 * (a[name] + b[name])
+        w[nlp.slices[name]] = c[name]
     return w
 
 
@@ -379,6 +382,7 @@ class StepProblem:
     p: np.ndarray
     w0: np.ndarray
     origin: str
+    fallbacks: list = field(default_factory=list)  # (w0, origin) tried in turn if w0 fails
 
     @property
     def label(self) -> str:
@@ -390,8 +394,9 @@ def transition_problem(solvers: StepSolvers, a: GaitResult, b: GaitResult) -> St
     entry, exit_ = (BoundaryState.at_start(r.cycle, r.cycle.step_length) for r in (a, b))
     p = boundary_parameters(entry.l_rear, exit_.l_rear, entry.triple(), exit_.triple())
     solver = solvers.get(BOUNDED_STEP)
-    w0 = _bridge_guess(solver.nlp, _cycle_parts(solvers, a), _cycle_parts(solvers, b))
-    return StepProblem("transition", a.cycle.speed, b.cycle.speed, solver, p, w0, "mean of the two cycles")
+    guess_a, guess_b = (_cycle_guess(solver.nlp, _cycle_parts(solvers, r)) for r in (a, b))
+    return StepProblem("transition", a.cycle.speed, b.cycle.speed, solver, p, guess_a, "gait A's step",
+                       [(guess_b, "gait B's step")])
 
 
 def start_problem(solvers: StepSolvers, b: GaitResult) -> StepProblem:
@@ -439,16 +444,27 @@ def step_from_solution(problem: StepProblem, solution: GaitSolution) -> Step:
 
 
 def solve_problem(problem: StepProblem, warm: GaitSolution | None = None, on_progress=None) -> Step:
-    """IPOPT on ``problem`` from its guess, or warm from an earlier optimum of the same
-    NLP (its unknowns and multipliers), verified; :class:`GaitFailure` if not."""
-    nlp, w0, origin, multipliers = problem.solver.nlp, problem.w0, problem.origin, None
+    """IPOPT on ``problem`` from its guess (then its fallbacks), or warm from an earlier
+    optimum of the same NLP (its unknowns and multipliers: no fallback), verified;
+    :class:`GaitFailure` if not."""
+    nlp = problem.solver.nlp
     if warm is not None:
         w0 = np.clip(warm.z[: nlp.n_w], nlp.lbz[: nlp.n_w], nlp.ubz[: nlp.n_w])
-        multipliers = (warm.lam_x, warm.lam_g)
-        origin = f"warm start from {warm.notes.get('label', warm.initial_guess)}"
-    solution = problem.solver.solve_parameters(problem.p, nlp.lift(w0, problem.p), origin, multipliers, on_progress)
-    solution.notes["label"] = problem.label
-    return step_from_solution(problem, solution)
+        starts = [(w0, f"warm start from {warm.notes.get('label', warm.initial_guess)}", (warm.lam_x, warm.lam_g))]
+    else:
+        starts = [(w, origin, None) for w, origin in [(problem.w0, problem.origin), *problem.fallbacks]]
+    failures = []
+    for w0, origin, multipliers in starts:
+        solution = problem.solver.solve_parameters(problem.p, nlp.lift(w0, problem.p), origin, multipliers,
+                                                   on_progress)
+        solution.notes["label"] = problem.label
+        try:
+            return step_from_solution(problem, solution)
+        except GaitFailure as exc:
+            failures.append(exc)
+    if len(failures) == 1:
+        raise failures[0]
+    raise GaitFailure(failures[-1].reason, "; ".join(str(f) for f in failures), failures[-1].solution)
 
 
 def solve_transition(solvers: StepSolvers, a: GaitResult, b: GaitResult, warm: Step | None = None) -> Step:

@@ -184,6 +184,10 @@ class WalkPlanner:
         options: GaitOptions = self.solvers.options
         return (kind, from_speed, to_speed, self.solvers.robot.source_sha256, tuple(sorted(options.as_dict().items())))
 
+    def store_key(self, kind: str, from_speed: float, to_speed: float):
+        """The step store's key of a step (``step_cache.StepKey``)."""
+        return step_key(kind, from_speed, to_speed, self.solvers.robot.source_sha256, self.solvers.options)
+
     def check_speed(self, speed: float) -> float:
         """A commanded speed on the grid, or ValueError saying what is valid (0 = stop)."""
         if not isinstance(speed, (int, float)) or not math.isfinite(speed):
@@ -201,16 +205,17 @@ class WalkPlanner:
                 self._seeds = find_seed_table(self.solvers.robot.source_sha256, self.solvers.options,
                                               self.solvers.cycle.nlp)[0] or False
             near = min(self.cycles, key=lambda v: abs(v - speed)) if self.cycles else None
-            self.log(f"cycle {speed:.2f} m/s" + (f" (warm from {near:.2f})" if near is not None else " (cold)"))
+            seeded = bool(self._seeds) and self._seeds.covers(speed)
+            self.log(f"cycle {speed:.2f} m/s" + (" (seed table)" if seeded else f" (warm from {near:.2f})"
+                                                 if near is not None else " (cold)"))
             self.cycles[speed] = solve_and_verify(self.solvers.cycle, speed, seeds=self._seeds or None,
                                                   warm_start=self.cycles[near].solution if near is not None else None)
         return self.cycles[speed]
 
     def _stored(self, kind: str, problem: StepProblem, a: float, b: float):
         """(a verified stored step of this problem or None, a stored optimum to warm-start from or None)."""
-        key = step_key(kind, a, b, self.solvers.robot.source_sha256, self.solvers.options)
         warm = None
-        for path, solution in self.store.load(key, problem.solver.nlp):
+        for path, solution in self.store.load(self.store_key(kind, a, b), problem.solver.nlp):
             if np.abs(solution.parameters - problem.p).max() > PARAMETER_TOLERANCE:
                 warm = warm or solution  # other boundary states (other cycles): a warm start at most
                 continue
@@ -252,8 +257,7 @@ class WalkPlanner:
             self.failed[key] = str(exc)
             raise
         self.transitions[key] = step
-        path = self.store.save(step_key(kind, a, b, self.solvers.robot.source_sha256, self.solvers.options),
-                               step.solution)
+        path = self.store.save(self.store_key(kind, a, b), step.solution)
         if path is not None:
             self.log(f"{problem.label}: stored in {path}")
         return step

@@ -1,8 +1,11 @@
-"""Walks (issue 10): transition steps between cycles, junction continuity, refusals.
+"""Walks (issue 10): transition steps between cycles, junction continuity, refusals, the
+step store and the packaged start and stop steps.
 
-One session fixture solves the cycles at 0.4 and 0.5 m/s and the transition between
-them (a few tens of seconds); the tests read those results.
+One module fixture takes the cycles at 0.4 and 0.5 m/s from the seed table and solves
+the transition between them (a few tens of seconds); the tests read those results. The
+start and stop steps are the packaged ones (bipgait_ros/data/steps), re-verified.
 """
+import dataclasses
 import math
 
 import casadi as ca
@@ -10,9 +13,10 @@ import numpy as np
 import pytest
 
 from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, FAMILIES, STOP_STEP, GaitNLP
-from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
+from bipgait_ros.gait.pipeline import GaitFailure
 from bipgait_ros.gait.phases import Phases
-from bipgait_ros.gait.steps import BoundaryState, Step, StepSolvers, rest_stance, solve_transition
+from bipgait_ros.gait.step_cache import StepStore, packaged_step_dir
+from bipgait_ros.gait.steps import BoundaryState, Step, StepSolvers, rest_stance, transition_problem
 from bipgait_ros.gait.transitions import SWAP
 from bipgait_ros.gait.verify import TOLERANCES
 from bipgait_ros.gait.walk import JUNCTION_FAMILIES, Walk, WalkError, WalkPlanner, parse_plan
@@ -22,11 +26,10 @@ from bipgait_ros.model.robot import load_robot
 
 @pytest.fixture(scope="module")
 def solved():
-    robot = load_robot()
-    solvers = StepSolvers(robot)
-    a = solve_and_verify(solvers.cycle, 0.4)
-    b = solve_and_verify(solvers.cycle, 0.5, warm_start=a.solution)
-    return solvers, a, b, solve_transition(solvers, a, b)
+    """The cycles from the packaged seed table (0-1 iterations each), the transition solved."""
+    planner = WalkPlanner(StepSolvers(load_robot()), store=StepStore(None, packaged=()))
+    a, b = planner.cycle(0.4), planner.cycle(0.5)
+    return planner.solvers, a, b, planner.transition(0.4, 0.5)
 
 
 def test_step_kinds_share_the_cycle_layout_and_differ_only_at_their_ends():
@@ -79,27 +82,98 @@ def test_a_gait_change_without_a_transition_is_refused_and_leaves_the_walk_uncha
         Walk().append(tr)
 
 
-def test_transition_samples_obey_the_equations_of_motion(solved):
-    """Eq. (12) at the 1 kHz samples with the written torques and forces, as for cycles."""
-    tr = solved[3]
-    dyn = BipedDynamics(load_robot())
+def _equations_of_motion_residual(step, stride: int = 5) -> float:
+    """Worst relative residual of eq. (12) at the step's samples with its written torques
+    and forces (all four contact points' Jacobians; a point without contact has zero force)."""
+    dyn = BipedDynamics(step.robot)
     kin = dyn.kin
     q_s = ca.SX.sym("q", 9)
     jac = ca.Function("contact_jacobians", [q_s], [ca.jacobian(p, q_s) for p in (
         kin.heel(q_s, 1), kin.toe(q_s, 1), kin.heel(q_s, 2), kin.toe(q_s, 2))])
     worst = 0.0
-    for k in range(0, len(tr.t), 5):
-        q, dq, ddq, u, f = tr.q[k], tr.dq[k], tr.ddq[k], tr.u[k], tr.forces[k]
+    for k in list(range(0, len(step.t), stride)) + [len(step.t) - 1]:
+        q, dq, ddq, u, f = step.q[k], step.dq[k], step.ddq[k], step.u[k], step.forces[k]
         b = np.array(dyn.bias(q, dq, ddq)).ravel()
         j_h1, j_t1, j_h2, j_t2 = (np.array(j) for j in jac(q))
         generalised = dyn.D @ u + j_h1.T @ f[0:2] + j_t1.T @ f[2:4] + j_h2.T @ f[4:6] + j_t2.T @ f[6:8]
         worst = max(worst, np.abs(b - generalised).max() / (1.0 + np.abs(b).max()))
-    assert worst < 1e-5
-    dt = np.diff(tr.t).mean()
-    inner = np.flatnonzero(tr.phase == 1)[5:-5]
-    for pos, vel in ((tr.q, tr.dq), (tr.dq, tr.ddq)):
-        numeric = np.gradient(pos, dt, axis=0)[inner]
-        assert np.allclose(numeric, vel[inner], atol=0.01 * np.abs(vel[inner]).max())
+    return worst
+
+
+def _assert_rates_are_derivatives(step):
+    """Velocities and accelerations are the derivatives of the sampled positions and
+    velocities inside each phase of 0.1 s or more (away from the switches; a 50 ms double
+    support's jerk is too large for 1 ms central differences)."""
+    dt = np.diff(step.t).mean()
+    switches = np.flatnonzero(np.diff(step.phase)) + 1
+    bounds = np.concatenate([[0], switches, [len(step.t)]])
+    for lo, hi in zip(bounds[:-1], bounds[1:]):
+        if hi - lo < 100:
+            continue
+        inner = np.arange(lo + 5, hi - 5)
+        for pos, vel in ((step.q, step.dq), (step.dq, step.ddq)):
+            numeric = np.gradient(pos[lo:hi], dt, axis=0)[inner - lo]
+            assert np.allclose(numeric, vel[inner], atol=0.01 * max(np.abs(vel[inner]).max(), 1e-3))
+
+
+def test_transition_samples_obey_the_equations_of_motion(solved):
+    """Eq. (12) at the 1 kHz samples with the written torques and forces, as for cycles."""
+    tr = solved[3]
+    assert _equations_of_motion_residual(tr) < 1e-5
+    _assert_rates_are_derivatives(tr)
+
+
+def test_step_store_serves_a_stored_step_only_for_the_same_boundary_states(solved, tmp_path):
+    solvers, a, b, tr = solved
+    store = StepStore(tmp_path / "steps", packaged=())
+    planner = WalkPlanner(solvers, store=store)
+    planner.cycles.update({0.4: a, 0.5: b})  # the same cycles: the same boundary states
+    path = store.save(planner.store_key("transition", 0.4, 0.5), tr.solution)
+    served = planner.transition(0.4, 0.5)
+    assert served.solution.notes["stored"] == str(path) and served.verification["passed"]
+    assert np.array_equal(served.q, tr.q) and np.array_equal(served.u, tr.u)
+    problem = transition_problem(solvers, a, b)
+    # other boundary states (another cycle at 0.5 m/s, say): never served, only a warm start
+    moved = dataclasses.replace(tr.solution, parameters=tr.solution.parameters + 1e-6)
+    store.save(planner.store_key("transition", 0.4, 0.5), moved)
+    step, warm = WalkPlanner(solvers, store=store)._stored("transition", problem, 0.4, 0.5)
+    assert step is None and warm is not None
+    path.write_bytes(b"not a step file")  # unreadable: skipped
+    assert store.load(planner.store_key("transition", 0.4, 0.5), problem.solver.nlp) == []
+
+
+@pytest.fixture(scope="module")
+def stored_walk(solved):
+    """Start into 0.4 m/s, two 0.4 m/s cycles and the stop, the start and stop from the
+    packaged steps (re-verified, no solve)."""
+    solvers, a, _, _ = solved
+    planner = WalkPlanner(solvers)
+    planner.cycles[0.4] = a
+    start, stop = planner.start(0.4), planner.stop(0.4)
+    walk = Walk()
+    walk.extend([start, planner.cycle_step(0.4), planner.cycle_step(0.4), stop])
+    return walk
+
+
+def test_packaged_start_and_stop_steps_are_served_without_a_solve(stored_walk):
+    packaged = str(packaged_step_dir())
+    for step in (stored_walk.steps[0], stored_walk.steps[-1]):
+        assert step.solution.notes["stored"].startswith(packaged), step.kind
+        assert step.verification["passed"], step.verification["failures"]
+
+
+def test_a_walk_from_rest_to_rest_is_continuous_and_obeys_the_equations_of_motion(stored_walk, solved):
+    check = stored_walk.verify()
+    assert check["passed"], check["failures"]
+    rest = solved[0].rest()
+    start, stop = stored_walk.steps[0], stored_walk.steps[-1]
+    assert np.abs(start.q[0] - rest.q).max() < 1e-9 and np.abs(start.dq[0]).max() < 1e-12
+    # the stop ends in the rest stance, in the frame of its final double support (legs swapped)
+    assert np.abs(stop.exit.q - rest.q).max() < 1e-6 and np.abs(stop.exit.dq).max() < 1e-6
+    assert np.abs(stop.ddq[-1]).max() < 1e-3
+    for step in stored_walk.steps:
+        assert _equations_of_motion_residual(step) < 1e-5, step.kind
+        _assert_rates_are_derivatives(step)
 
 
 def test_boundary_state_after_a_step_is_the_next_frame():
@@ -173,12 +247,13 @@ def test_walk_exports_one_continuous_ros_stream_and_bag(solved, tmp_path):
     for values, rates in ((period.position, period.velocity), (period.velocity, period.acceleration)):
         jumps = np.abs(np.diff(values, axis=0)).max(axis=0)  # what the derivatives allow over one sample
         assert np.all(jumps <= 1.05 * np.abs(rates).max(axis=0) * dt.max() + 1e-6)
-    # efforts: across a junction no larger a change than between samples inside the steps
-    junction_samples = np.cumsum([len(s.t) - 1 for s in walk.steps])[:-1]
-    effort_steps = np.abs(np.diff(period.effort, axis=0)).max(axis=1)
-    around = np.concatenate([junction_samples - 1, junction_samples])
-    inside = np.delete(effort_steps, around)
-    assert effort_steps[around].max() <= inside.max()
+    # efforts are continuous across a junction: its change is no larger than the changes
+    # just before and after it allow (the torques' slopes may differ on either side; a
+    # jump would be many times either, the steps' heel strikes change them fastest)
+    effort_steps = np.abs(np.diff(period.effort, axis=0))
+    for j in np.cumsum([len(s.t) - 1 for s in walk.steps])[:-1]:  # the junction sample (kept once)
+        neighbours = np.maximum(effort_steps[j - 1], effort_steps[j + 1])
+        assert np.all(effort_steps[j] <= 1.5 * neighbours + 0.5), j
     # the right leg is the stance leg in even steps, the left in odd ones
     mid = [np.searchsorted(period.t, t0 + 0.5 * s.step_time) for t0, s in zip(walk.start_times, walk.steps)]
     assert [bool(period.r_contact[i]) for i in mid] == [True, False, True, False]
