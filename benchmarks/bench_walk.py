@@ -14,7 +14,8 @@ smaller ones pass (the first failure ends that direction). Every transition is c
 from its two cycles. ``--store DIR`` keeps the verified steps (a later walk reuses them).
 
 ``--steps start:0.4,stop:0.4 --store DIR``: solve and store start and stop steps
-(``--store bipgait_ros/data/steps`` makes the packaged ones).
+(``--store bipgait_ros/data/steps`` makes the packaged ones); ``start:0.2:1.6:0.1`` or
+``stop:0.2/0.4`` for several speeds (failures are recorded, not raised).
 
     .venv/bin/python benchmarks/bench_walk.py --bench 0.4 --repeats 5 --out benchmarks/results/walk_bench.json
     .venv/bin/python benchmarks/bench_walk.py --feasibility --speeds 0.2:1.6:0.1 --deltas 0.1,0.2,0.3,0.4,0.6
@@ -108,14 +109,21 @@ def feasibility(speeds, deltas, store_dir=None) -> list[dict]:
 
 
 def store_steps(spec: str, store_dir) -> list[dict]:
-    """Solve start:V and stop:V steps into the store."""
+    """Solve start:V and stop:V steps (V a list or a range) into the store; failures are recorded."""
+    from bipgait_ros.gait.pipeline import GaitFailure
+
     planner = _planner(store_dir)
     out = []
     for item in spec.split(","):
-        kind, v = item.split(":")
-        step = getattr(planner, kind)(float(v))
-        out.append({"kind": kind, "speed": float(v), **_figures(step)})
-        print(json.dumps(out[-1]), flush=True)
+        kind, speeds = item.split(":", 1)
+        for v in _speeds(speeds.replace("/", ",")):
+            started = time.perf_counter()
+            try:
+                out.append({"kind": kind, "speed": v, "verified": True, **_figures(getattr(planner, kind)(v))})
+            except GaitFailure as exc:
+                out.append({"kind": kind, "speed": v, "verified": False, "failure": str(exc)[:300],
+                            "elapsed_s": time.perf_counter() - started})
+            print(json.dumps(out[-1]), flush=True)
     return out
 
 

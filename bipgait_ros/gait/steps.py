@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 
 from bipgait_ros.gait.cycle import GaitCycle
-from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, STOP_STEP, GaitNLP, GaitOptions, boundary_parameters
+from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, STOP_STEP, GaitNLP, GaitOptions, StepKind, boundary_parameters
 from bipgait_ros.gait.phases import Phases
 from bipgait_ros.gait.pipeline import INFEASIBLE_STATUSES, GaitFailure, GaitResult
 from bipgait_ros.gait.solve import GaitSolution, GaitSolver
@@ -201,11 +201,22 @@ class StepSolvers:
                  compile_dir=None):
         self.robot, self.options, self.compile_dir = robot, options, compile_dir
         self._solvers = {"cycle": cycle} if cycle is not None else {}
+        self._nlps = {}
         self._rest = None
+
+    def nlp(self, kind) -> GaitNLP:
+        """The NLP of a kind of step: all that reading a stored step needs (its IPOPT
+        solver, which takes longer to set up, is built only to solve)."""
+        if kind.name in self._solvers:
+            return self._solvers[kind.name].nlp
+        if kind.name not in self._nlps:
+            self._nlps[kind.name] = GaitNLP(self.robot, self.options, kind=kind)
+        return self._nlps[kind.name]
 
     def get(self, kind) -> GaitSolver:
         if kind.name not in self._solvers:
-            self._solvers[kind.name] = GaitSolver(self.robot, self.options, compile_dir=self.compile_dir, kind=kind)
+            self._solvers[kind.name] = GaitSolver(self.robot, self.options, nlp=self._nlps.get(kind.name),
+                                                  compile_dir=self.compile_dir, kind=kind)
         return self._solvers[kind.name]
 
     @property
@@ -378,7 +389,8 @@ class StepProblem:
     kind: str
     from_speed: float
     to_speed: float
-    solver: GaitSolver
+    solvers: StepSolvers
+    step_kind: StepKind
     p: np.ndarray
     w0: np.ndarray
     origin: str
@@ -388,15 +400,22 @@ class StepProblem:
     def label(self) -> str:
         return f"{self.kind} {self.from_speed:.3f} -> {self.to_speed:.3f} m/s"
 
+    @property
+    def nlp(self) -> GaitNLP:
+        return self.solvers.nlp(self.step_kind)
+
+    @property
+    def solver(self) -> GaitSolver:
+        return self.solvers.get(self.step_kind)
+
 
 def transition_problem(solvers: StepSolvers, a: GaitResult, b: GaitResult) -> StepProblem:
     """From gait A's end state to gait B's start state (l_s = l_B)."""
     entry, exit_ = (BoundaryState.at_start(r.cycle, r.cycle.step_length) for r in (a, b))
     p = boundary_parameters(entry.l_rear, exit_.l_rear, entry.triple(), exit_.triple())
-    solver = solvers.get(BOUNDED_STEP)
-    guess_a, guess_b = (_cycle_guess(solver.nlp, _cycle_parts(solvers, r)) for r in (a, b))
-    return StepProblem("transition", a.cycle.speed, b.cycle.speed, solver, p, guess_a, "gait A's step",
-                       [(guess_b, "gait B's step")])
+    guess_a, guess_b = (_cycle_guess(solvers.nlp(BOUNDED_STEP), _cycle_parts(solvers, r)) for r in (a, b))
+    return StepProblem("transition", a.cycle.speed, b.cycle.speed, solvers, BOUNDED_STEP, p, guess_a,
+                       "gait A's step", [(guess_b, "gait B's step")])
 
 
 def start_problem(solvers: StepSolvers, b: GaitResult) -> StepProblem:
@@ -404,8 +423,8 @@ def start_problem(solvers: StepSolvers, b: GaitResult) -> StepProblem:
     rest = solvers.rest()
     exit_ = BoundaryState.at_start(b.cycle, b.cycle.step_length)
     p = boundary_parameters(0.0, exit_.l_rear, rest.triple(), exit_.triple())
-    solver = solvers.get(BOUNDED_STEP)
-    return StepProblem("start", 0.0, b.cycle.speed, solver, p, _start_guess(solver.nlp, rest, exit_),
+    return StepProblem("start", 0.0, b.cycle.speed, solvers, BOUNDED_STEP, p,
+                       _start_guess(solvers.nlp(BOUNDED_STEP), rest, exit_),
                        "hip accelerating from rest into the gait's start state")
 
 
@@ -415,16 +434,15 @@ def stop_problem(solvers: StepSolvers, a: GaitResult) -> StepProblem:
     rest = solvers.rest()
     entry = BoundaryState.at_start(a.cycle, a.cycle.step_length)
     p = boundary_parameters(entry.l_rear, 0.0, entry.triple(), rest.triple())
-    solver = solvers.get(STOP_STEP)
-    return StepProblem("stop", a.cycle.speed, 0.0, solver, p,
-                       _stop_guess(solver.nlp, _cycle_parts(solvers, a), rest, entry.l_rear),
+    return StepProblem("stop", a.cycle.speed, 0.0, solvers, STOP_STEP, p,
+                       _stop_guess(solvers.nlp(STOP_STEP), _cycle_parts(solvers, a), rest, entry.l_rear),
                        "the cycle's double support, the hip decelerating to rest")
 
 
 def step_from_solution(problem: StepProblem, solution: GaitSolution) -> Step:
     """The verified step of an optimum of ``problem``; :class:`GaitFailure` if IPOPT
     did not succeed or the 1 kHz verification fails."""
-    nlp, p, rep = problem.solver.nlp, problem.p, solution.report
+    nlp, p, rep = problem.nlp, problem.p, solution.report
     if not rep.success:
         reason = "infeasible" if rep.status in INFEASIBLE_STATUSES else "solver_failure"
         raise GaitFailure(reason, f"no feasible optimum for the {problem.label}: {rep.status} after "
@@ -447,7 +465,7 @@ def solve_problem(problem: StepProblem, warm: GaitSolution | None = None, on_pro
     """IPOPT on ``problem`` from its guess (then its fallbacks), or warm from an earlier
     optimum of the same NLP (its unknowns and multipliers: no fallback), verified;
     :class:`GaitFailure` if not."""
-    nlp = problem.solver.nlp
+    nlp = problem.nlp
     if warm is not None:
         w0 = np.clip(warm.z[: nlp.n_w], nlp.lbz[: nlp.n_w], nlp.ubz[: nlp.n_w])
         starts = [(w0, f"warm start from {warm.notes.get('label', warm.initial_guess)}", (warm.lam_x, warm.lam_g))]

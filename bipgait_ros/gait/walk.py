@@ -215,7 +215,7 @@ class WalkPlanner:
     def _stored(self, kind: str, problem: StepProblem, a: float, b: float):
         """(a verified stored step of this problem or None, a stored optimum to warm-start from or None)."""
         warm = None
-        for path, solution in self.store.load(self.store_key(kind, a, b), problem.solver.nlp):
+        for path, solution in self.store.load(self.store_key(kind, a, b), problem.nlp):
             if np.abs(solution.parameters - problem.p).max() > PARAMETER_TOLERANCE:
                 warm = warm or solution  # other boundary states (other cycles): a warm start at most
                 continue

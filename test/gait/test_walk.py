@@ -139,7 +139,7 @@ def test_step_store_serves_a_stored_step_only_for_the_same_boundary_states(solve
     step, warm = WalkPlanner(solvers, store=store)._stored("transition", problem, 0.4, 0.5)
     assert step is None and warm is not None
     path.write_bytes(b"not a step file")  # unreadable: skipped
-    assert store.load(planner.store_key("transition", 0.4, 0.5), problem.solver.nlp) == []
+    assert store.load(planner.store_key("transition", 0.4, 0.5), problem.nlp) == []
 
 
 @pytest.fixture(scope="module")
