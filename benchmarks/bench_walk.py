@@ -10,8 +10,8 @@ multipliers), and served from a step store (read and re-verified, no solve); eac
 
 ``--feasibility``: for each speed of --speeds, the transitions up and down by
 --deltas, nearest first; in each direction the larger changes are tried only while the
-smaller ones pass (the first failure ends that direction). Every transition is cold
-from its two cycles. ``--store DIR`` keeps the verified steps (a later walk reuses them).
+smaller ones pass (the first failure ends that direction). Every transition is solved
+from its cycles' steps (WalkPlanner's guesses), stopped after --max-iterations. ``--store DIR`` keeps the verified steps (a later walk reuses them).
 
 ``--steps start:0.4,stop:0.4 --store DIR``: solve and store start and stop steps
 (``--store bipgait_ros/data/steps`` makes the packaged ones); ``start:0.2:1.6:0.1`` or
@@ -29,6 +29,7 @@ import os
 import platform
 import statistics
 import tempfile
+import threading
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -80,8 +81,29 @@ def bench(speed: float, repeats: int) -> dict:
             "setup_s": planner.solvers.get(BOUNDED_STEP).setup_time_s}
 
 
-def feasibility(speeds, deltas, store_dir=None) -> list[dict]:
+def _transition(planner, a: float, b: float, max_iterations: int):
+    """The planner's transition a -> b (stored or solved and stored), each solve stopped
+    after ``max_iterations`` IPOPT iterations (SolveCancelled)."""
+    from bipgait_ros.gait.steps import solve_problem, transition_problem
+
+    step, _ = planner._stored("transition", transition_problem(planner.solvers, planner.cycle(a), planner.cycle(b)),
+                              a, b)
+    if step is None:
+        cancel = threading.Event()
+
+        def cap(progress):
+            if progress.iteration >= max_iterations:
+                cancel.set()
+
+        step = solve_problem(transition_problem(planner.solvers, planner.cycle(a), planner.cycle(b)),
+                             on_progress=cap, cancel=cancel)
+        planner.store.save(planner.store_key("transition", a, b), step.solution)
+    return step
+
+
+def feasibility(speeds, deltas, store_dir=None, max_iterations: int = 600) -> list[dict]:
     from bipgait_ros.gait.pipeline import GaitFailure
+    from bipgait_ros.gait.solve import SolveCancelled
 
     planner = _planner(store_dir)
     rows = []
@@ -95,8 +117,8 @@ def feasibility(speeds, deltas, store_dir=None) -> list[dict]:
                     break
                 started = time.perf_counter()
                 try:
-                    results[d] = {"verified": True, **_figures(planner.transition(v, to))}
-                except GaitFailure as exc:
+                    results[d] = {"verified": True, **_figures(_transition(planner, v, to, max_iterations))}
+                except (GaitFailure, SolveCancelled) as exc:
                     results[d] = {"verified": False, "failure": str(exc)[:300],
                                   "elapsed_s": time.perf_counter() - started}
                     break
@@ -141,6 +163,8 @@ def main() -> None:
     p.add_argument("--feasibility", action="store_true")
     p.add_argument("--speeds", default="0.2:1.6:0.1", help="list (0.4,0.8) or range (0.2:1.6:0.1)")
     p.add_argument("--deltas", default="0.1,0.2,0.3,0.4,0.6")
+    p.add_argument("--max-iterations", type=int, default=600,
+                   help="feasibility: a solve still running after this many iterations counts as failed")
     p.add_argument("--steps", help="start and stop steps to solve and store, e.g. start:0.4,stop:0.4")
     p.add_argument("--store", help="step store directory (written)")
     p.add_argument("--out", help="JSON file for the results")
@@ -150,7 +174,8 @@ def main() -> None:
     if args.bench is not None:
         out["bench"] = bench(args.bench, args.repeats)
     if args.feasibility:
-        out["feasibility"] = feasibility(_speeds(args.speeds), [float(d) for d in args.deltas.split(",")], args.store)
+        out["feasibility"] = feasibility(_speeds(args.speeds), [float(d) for d in args.deltas.split(",")], args.store,
+                                         args.max_iterations)
     if args.steps:
         out["steps"] = store_steps(args.steps, args.store)
     out["load_after"] = os.getloadavg()

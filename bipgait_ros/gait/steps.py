@@ -461,10 +461,11 @@ def step_from_solution(problem: StepProblem, solution: GaitSolution) -> Step:
     return step
 
 
-def solve_problem(problem: StepProblem, warm: GaitSolution | None = None, on_progress=None) -> Step:
+def solve_problem(problem: StepProblem, warm: GaitSolution | None = None, on_progress=None, cancel=None) -> Step:
     """IPOPT on ``problem`` from its guess (then its fallbacks), or warm from an earlier
     optimum of the same NLP (its unknowns and multipliers: no fallback), verified;
-    :class:`GaitFailure` if not."""
+    :class:`GaitFailure` if not. ``cancel`` (a threading.Event) stops a running solve
+    (:class:`~bipgait_ros.gait.solve.SolveCancelled`)."""
     nlp = problem.nlp
     if warm is not None:
         w0 = np.clip(warm.z[: nlp.n_w], nlp.lbz[: nlp.n_w], nlp.ubz[: nlp.n_w])
@@ -474,7 +475,7 @@ def solve_problem(problem: StepProblem, warm: GaitSolution | None = None, on_pro
     failures = []
     for w0, origin, multipliers in starts:
         solution = problem.solver.solve_parameters(problem.p, nlp.lift(w0, problem.p), origin, multipliers,
-                                                   on_progress)
+                                                   on_progress, cancel)
         solution.notes["label"] = problem.label
         try:
             return step_from_solution(problem, solution)

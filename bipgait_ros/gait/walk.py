@@ -294,31 +294,45 @@ class WalkPlanner:
             middle = _grid(a + math.copysign(self.resolution, b - a), self.resolution)
         return self.bridge(a, middle) + self.bridge(middle, b)
 
+    def available(self, kind: str, a: float, b: float) -> bool:
+        """Whether a step is at hand without a solve: solved in this process or stored
+        (the check of its boundary states and its verification come when it is used)."""
+        key = self.key(kind, a, b)
+        return key in self.transitions or (key not in self.failed and bool(self.store.paths(self.store_key(kind, a, b))))
+
+    def _speeds_to_try(self, kind: str, top: float) -> list[float]:
+        """Grid speeds from ``top`` down to min_speed for a start into or a stop from them:
+        those whose step is at hand first (a stop from 0.8 m/s through the packaged 0.4
+        m/s stop takes transitions of seconds, not a stop solve of a minute), fastest first."""
+        speeds, v = [], top
+        while v >= self.min_speed - 1e-9:
+            speeds.append(v)
+            v = _grid(v - self.resolution, self.resolution)
+        ends = {"start": lambda v: (0.0, v), "stop": lambda v: (v, 0.0)}[kind]
+        return sorted(speeds, key=lambda v: not self.available(kind, *ends(v)))
+
     def start_to(self, b: float) -> list[Step]:
-        """From rest to cycle speed b: a start into the fastest speed <= b it can reach, then transitions."""
-        v = b
-        while True:
+        """From rest to cycle speed b: a start into the fastest speed <= b it can reach
+        (one at hand first), then transitions."""
+        failure = None
+        for v in self._speeds_to_try("start", b):
             try:
                 return [self.start(v)] + self.bridge(v, b)
             except GaitFailure as exc:
-                lower = _grid(v - self.resolution, self.resolution)
-                if lower < self.min_speed - 1e-9:
-                    raise GaitFailure(exc.reason, f"no start step into any speed up to {b:.2f} m/s: {exc}") from exc
-                v = lower
+                failure = exc
+        raise GaitFailure(failure.reason, f"no start step into any speed up to {b:.2f} m/s: {failure}") from failure
 
     def stop_from(self, a: float) -> list[Step]:
         """From cycle speed a to rest: transitions down to the fastest speed <= a from which
-        a stop is feasible, then the stop."""
-        v = a
-        while True:
+        a stop is feasible (one at hand first), then the stop."""
+        failure = None
+        for v in self._speeds_to_try("stop", a):
             try:
                 stop = self.stop(v)
                 return self.bridge(a, v) + [stop]
             except GaitFailure as exc:
-                lower = _grid(v - self.resolution, self.resolution)
-                if lower < self.min_speed - 1e-9:
-                    raise GaitFailure(exc.reason, f"no stop step from any speed up to {a:.2f} m/s: {exc}") from exc
-                v = lower
+                failure = exc
+        raise GaitFailure(failure.reason, f"no stop step from any speed up to {a:.2f} m/s: {failure}") from failure
 
 
 def parse_plan(spec: str) -> list[tuple[int, float]]:

@@ -282,10 +282,15 @@ def test_bipgait_walk_refuses_bad_plans_before_solving(plan, message, tmp_path):
 
 class _RoutePlanner(WalkPlanner):
     """The planner's routing with stand-in steps: one transition bridges at most 0.2 m/s,
-    starts reach at most 0.5 m/s, stops leave from at most 0.6 m/s."""
+    starts reach at most 0.5 m/s, stops leave from at most 0.6 m/s; ``at_hand`` steps
+    need no solve."""
 
-    def __init__(self):
+    def __init__(self, at_hand=()):
         super().__init__(solvers=None, max_speed_change=0.4)
+        self.at_hand = set(at_hand)
+
+    def available(self, kind, a, b):
+        return (kind, a, b) in self.at_hand
 
     def transition(self, a, b):
         if abs(b - a) > 0.2 + 1e-9:
@@ -314,3 +319,7 @@ def test_large_speed_changes_are_chained_through_intermediate_speeds():
     assert start[0] == ("start", 0.0, 0.5) and start[-1][2] == 1.0
     stop = planner.stop_from(1.3)
     assert stop[-1] == ("stop", 0.6, 0.0) and stop[0][1] == 1.3
+    # a start or stop at hand (stored) is preferred to a faster one that needs a solve
+    planner = _RoutePlanner(at_hand=[("stop", 0.4, 0.0), ("start", 0.0, 0.4)])
+    assert planner.stop_from(0.8)[-1] == ("stop", 0.4, 0.0) and planner.start_to(1.0)[0] == ("start", 0.0, 0.4)
+    assert planner.stop_from(0.3)[-1] == ("stop", 0.3, 0.0)  # nothing at hand at or below 0.3 m/s
