@@ -278,9 +278,15 @@ class WalkPlanner:
     # -- routes ---------------------------------------------------------------------------
     def bridge(self, a: float, b: float) -> list[Step]:
         """Transition steps from cycle speed a to b: one if it is feasible and within
-        ``max_speed_change``, else a chain through the grid speed in the middle."""
+        ``max_speed_change``, else a chain through the grid speed in the middle. A chain of
+        grid steps all at hand (solved or stored) is preferred to one step that is not."""
         if a == b:
             return []
+        grid = [_grid(a + k * math.copysign(self.resolution, b - a), self.resolution)
+                for k in range(int(round(abs(b - a) / self.resolution)) + 1)]
+        if (len(grid) > 2 and not self.available("transition", a, b)
+                and all(self.available("transition", x, y) for x, y in zip(grid, grid[1:]))):
+            return [self.transition(x, y) for x, y in zip(grid, grid[1:])]
         if abs(b - a) <= self.max_change + 1e-9:
             try:
                 return [self.transition(a, b)]

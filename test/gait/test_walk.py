@@ -323,3 +323,19 @@ def test_large_speed_changes_are_chained_through_intermediate_speeds():
     planner = _RoutePlanner(at_hand=[("stop", 0.4, 0.0), ("start", 0.0, 0.4)])
     assert planner.stop_from(0.8)[-1] == ("stop", 0.4, 0.0) and planner.start_to(1.0)[0] == ("start", 0.0, 0.4)
     assert planner.stop_from(0.3)[-1] == ("stop", 0.3, 0.0)  # nothing at hand at or below 0.3 m/s
+    # grid steps at hand are preferred to one transition that needs a solve
+    planner = _RoutePlanner(at_hand=[("transition", 0.4, 0.5), ("transition", 0.5, 0.6)])
+    assert planner.bridge(0.4, 0.6) == [("transition", 0.4, 0.5), ("transition", 0.5, 0.6)]
+
+
+def test_packaged_steps_belong_to_this_robot_file_and_the_default_options():
+    """A changed config/bip.yaml or default option leaves the packaged steps unused (their
+    key differs): regenerate them (benchmarks/bench_walk.py --steps/--feasibility --store)."""
+    from bipgait_ros.gait.nlp import GaitOptions
+    from bipgait_ros.gait.step_cache import step_key
+
+    digest = step_key("start", 0.0, 0.4, load_robot().source_sha256, GaitOptions()).digest
+    names = sorted(p.name for p in packaged_step_dir().glob("step_*.npz"))
+    assert "step_start_v0000_v0400mmps_" + digest + ".npz" in names
+    assert "step_stop_v0400_v0000mmps_" + digest + ".npz" in names
+    assert all(name.endswith(f"_{digest}.npz") for name in names), names
