@@ -534,22 +534,29 @@ def add_walk_parser(subparsers) -> argparse.ArgumentParser:
                    help="largest speed change one transition step is asked to make; larger "
                    "changes are chained (default 0.2 m/s, measured feasible at 0.4 m/s)")
     p.add_argument("--rate", type=float, default=200.0, help="bag stream rate, Hz (default 200)")
+    p.add_argument("--steps-dir", help="step store: solved start, transition and stop steps are read from "
+                   "and written to it (default: <cache dir>/steps, ~/.cache/bipgait_ros/steps; the "
+                   "packaged steps are read too)")
     p.set_defaults(handler=run_walk)
     return p
 
 
-def plan_walk_or_exit(plan, robot, options, max_speed_change: float, log):
+def plan_walk_or_exit(plan, robot, options, max_speed_change: float, log, steps_dir=None):
     """(the walk ``plan`` commands, its StepSolvers), or the exit code after ``log``
-    said why there is none (shared by ``walk`` and ``simulate --walk``)."""
+    said why there is none (shared by ``walk`` and ``simulate --walk``); solved steps
+    are read from and written to the step store ``steps_dir`` (default: the node's
+    cache directory's ``steps``) and the packaged steps."""
     from bipgait_ros.gait.pipeline import GaitFailure
+    from bipgait_ros.gait.step_cache import StepStore
     from bipgait_ros.gait.steps import StepSolvers
     from bipgait_ros.gait.walk import WalkError, WalkPlanner, plan_walk
     from bipgait_ros.service.settings import ServiceSettings
 
     defaults = ServiceSettings()
     solvers = StepSolvers(robot, options)
+    store = StepStore(steps_dir or defaults.resolved_cache_dir() / "steps")
     planner = WalkPlanner(solvers, defaults.min_speed, defaults.max_speed,
-                          max_speed_change=max_speed_change, log=log)
+                          max_speed_change=max_speed_change, log=log, store=store)
     try:
         return plan_walk(planner, plan), solvers
     except ValueError as exc:  # a command out of range, or a step that does not continue the walk
@@ -578,7 +585,7 @@ def run_walk(args: argparse.Namespace) -> int:
         log(str(exc))
         return EXIT_USAGE
     robot = load_robot(args.robot or packaged_robot_file())
-    planned = plan_walk_or_exit(plan, robot, options, args.max_speed_change, log)
+    planned = plan_walk_or_exit(plan, robot, options, args.max_speed_change, log, args.steps_dir)
     if isinstance(planned, int):
         return planned
     walk, solvers = planned
