@@ -8,7 +8,10 @@ find_package(trajectory_msgs REQUIRED)
 find_package(action_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/PlannedStep.msg"
+  "msg/WalkState.msg"
   "srv/GetGait.srv"
+  "srv/SetSpeed.srv"
   "action/ComputeGait.action"
   DEPENDENCIES builtin_interfaces trajectory_msgs action_msgs
 )

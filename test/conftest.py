@@ -270,3 +270,26 @@ def robot():
     from bipgait_ros.model.robot import load_robot
 
     return load_robot()
+
+
+@pytest.fixture(scope="session")
+def walk_steps(test_tmp_dir):
+    """(cycle 0.4, cycle 0.5 as GaitResults, the transition 0.4 -> 0.5 m/s Step): the
+    cycles warm from the packaged seed table (as the node's GaitService solves them), the
+    transition solved once per session and stored where every node of the session reads
+    its steps (``<cache_dir>/steps``, ``gait.step_store``), so nodes find it solved."""
+    from bipgait_ros.gait.pipeline import solve_and_verify
+    from bipgait_ros.gait.seeds import find_seed_table
+    from bipgait_ros.gait.step_store import save_step
+    from bipgait_ros.gait.steps import StepSolvers
+    from bipgait_ros.gait.walk import WalkPlanner
+    from bipgait_ros.model.robot import load_robot
+
+    robot = load_robot()
+    planner = WalkPlanner(StepSolvers(robot))
+    seeds, _ = find_seed_table(robot.source_sha256, planner.solvers.options, planner.solvers.cycle.nlp)
+    for v in (0.4, 0.5):
+        planner.cycles[v] = solve_and_verify(planner.solvers.cycle, v, seeds=seeds)
+    transition = planner.transition(0.4, 0.5)
+    save_step(test_tmp_dir / "cache" / "steps", transition)
+    return planner.cycles[0.4], planner.cycles[0.5], transition

@@ -340,36 +340,57 @@ def ros_period_from_cycle(cycle: GaitCycle) -> RosPeriod:
     )
 
 
-def ros_period_from_walk(steps, x_offsets) -> RosPeriod:
+def ros_step_period(step, index: int, x_offset: float = 0.0) -> RosPeriod:
+    """Step ``index`` of a walk (a ``gait.steps.Step`` or a cycle) in ROS quantities, on
+    its own time t = 0 .. its step time: paper leg 1 = right for even ``index``, left for
+    odd (left and right alternate as in a period), base x advanced by ``x_offset`` (the
+    lengths of the steps before). ``step_index`` is ``index % 2``; ``period`` is twice
+    the step (RosPeriod's convention), its samples end at the step time."""
+    _check_cycle(step)
+    data = _step_arrays(step, index % 2, float(x_offset))
+    data["t"] = np.asarray(step.t, dtype=float) - float(step.t[0])
+    return RosPeriod(**{k: _readonly(v) for k, v in data.items()}, step_length=float(step.step_length),
+                     step_time=float(data["t"][-1]), speed=float(step.speed), robot=step.robot)
+
+
+def concatenate(parts, t, **scalars) -> RosPeriod:
+    """The rows of several RosPeriods in order, on times ``t`` (one per row in all);
+    ``scalars``: step_length, step_time, speed (default those of the first part)."""
+    data = {k: np.concatenate([getattr(p, k) for p in parts], axis=0) for k in _ARRAY_FIELDS if k != "t"}
+    first = parts[0]
+    values = {"step_length": first.step_length, "step_time": first.step_time, "speed": first.speed, **scalars}
+    return RosPeriod(**{k: _readonly(v) for k, v in data.items()}, t=_readonly(np.asarray(t, dtype=float)),
+                     **values, joint_names=first.joint_names, robot=first.robot)
+
+
+def ros_period_from_walk(steps, x_offsets, end_time: float | None = None) -> RosPeriod:
     """A whole walk (a sequence of steps, e.g. ``gait.walk.Walk.steps``) as one RosPeriod.
 
-    Step k has paper leg 1 = right for even k, left for odd k (left/right alternate as in
-    a period), its base x advanced by ``x_offsets[k]`` (the lengths of the steps before:
-    each step's own length), its times after the steps before; each junction sample is
-    kept once (from the step before). ``step_time`` is half the walk's duration, so that
-    ``period`` is the whole walk; ``speed`` is the mean speed; ``step_index`` is k % 2.
+    Step k as :func:`ros_step_period` (k, ``x_offsets[k]``), its times after the steps
+    before; each junction sample is kept once (from the step before). ``step_time`` is
+    half the walk's duration, so that ``period`` is the whole walk; ``speed`` is the mean
+    speed; ``step_index`` is k % 2. ``end_time``: cut the walk there (a walk streamed up
+    to that time; the last sample is interpolated at it).
     """
     if not steps:
         raise ValueError("a walk needs at least one step")
     parts, t_parts, t0 = [], [], 0.0
     for k, step in enumerate(steps):
-        _check_cycle(step)
-        arrays = _step_arrays(step, k % 2, float(x_offsets[k]))
-        t = np.asarray(step.t, dtype=float) - float(step.t[0]) + t0
+        part = ros_step_period(step, k, x_offsets[k])
         first = 0 if k == 0 else 1
-        parts.append({key: v[first:] for key, v in arrays.items()})
-        t_parts.append(t[first:])
-        t0 = float(t[-1])
-    data = {key: np.concatenate([p[key] for p in parts], axis=0) for key in parts[0]}
-    data["t"] = np.concatenate(t_parts)
+        parts.append(sample(part, part.t[first:], loop=False))
+        t_parts.append(part.t[first:] + t0)
+        t0 += part.step_time
     distance = float(x_offsets[-1]) + float(steps[-1].step_length)
-    return RosPeriod(
-        **{k: _readonly(v) for k, v in data.items()},
-        step_length=distance / len(steps),
-        step_time=0.5 * t0,
-        speed=distance / t0,
-        robot=steps[0].robot,
-    )
+    walk = concatenate(parts, np.concatenate(t_parts), step_length=distance / len(steps), step_time=0.5 * t0,
+                       speed=distance / t0)
+    if end_time is None or end_time >= t0:
+        return walk
+    if not end_time > 0.0:
+        raise ValueError(f"end_time must be in (0, {t0}] s, got {end_time!r}")
+    keep = walk.t[walk.t < end_time - _TIME_SNAP]
+    cut = sample(walk, np.append(keep, end_time), loop=False)
+    return replace(cut, step_time=0.5 * float(end_time))
 
 
 def junction_mismatch(cycle: GaitCycle) -> dict:
@@ -658,7 +679,8 @@ def fill_message(msg, data: dict):
 
 __all__ = [
     "JOINT_NAMES", "ODOM_FRAME", "BASE_FRAME", "L_SOLE_FRAME", "R_SOLE_FRAME",
-    "WRENCH_FIELDS", "RosPeriod", "ros_period_from_cycle", "junction_mismatch",
+    "WRENCH_FIELDS", "RosPeriod", "ros_period_from_cycle", "ros_period_from_walk", "ros_step_period",
+    "concatenate", "junction_mismatch",
     "sample", "resample", "trajectory_period", "stream_times", "joint_state_msg", "wrench_msg",
     "odometry_msg", "joint_trajectory_msg", "fill_message", "time_msg", "seconds_to_ns",
     "paper_relative_angles", "paper_relative_rates", "sole_wrench",

@@ -3,7 +3,8 @@
 Interfaces (ROS.md): ``~/get_gait`` (GetGait), ``~/compute_gait`` (ComputeGait action,
 feedback twice a second, cancellation), ``~/start_stream`` / ``~/stop_stream``
 (std_srvs/Trigger), the streamed ``~/joint_states``, ``~/l_foot_wrench``,
-``~/r_foot_wrench``, ``~/base_odom`` and the latched ``~/trajectory``.
+``~/r_foot_wrench``, ``~/base_odom`` and the latched ``~/trajectory``; walking
+(``ros/walking.py``): ``~/cmd_vel``, ``~/set_speed``, ``~/walk_state``.
 
 Like the rclpy examples' minimal nodes, the class only wires ROS to
 :class:`bipgait_ros.service.gait_service.GaitService`, which holds the checks, the cache,
@@ -41,6 +42,8 @@ from bipgait_interfaces.srv import GetGait
 from bipgait_ros.ros.messages import fill_get_gait_response, trajectory_message
 from bipgait_ros.ros.client import SERVICE_QOS
 from bipgait_ros.ros.streamer import GaitStreamer, StreamGait
+from bipgait_ros.ros.walking import WalkInterface
+from bipgait_ros.gait.pipeline import GaitResult
 from bipgait_ros.service import InvalidSettings, ServiceSettings
 from bipgait_ros.service.gait_service import GaitService
 
@@ -72,6 +75,12 @@ PARAMETER_HELP = {
     "max_normal_force": "peak total normal ground force, in weights (0 = no bound)",
     "solver_workers": "solver processes (each solves one speed at a time)",
     "prewarm_speeds": "speeds solved in the background at start-up, m/s",
+    "walk_prewarm_speeds": "speeds whose transitions to the 0.1 m/s neighbours are solved "
+                           "(or read from <cache_dir>/steps) at start-up, m/s",
+    "walk_max_speed_change": "largest speed change one transition step is asked to make; "
+                             "larger changes are chained, m/s",
+    "walk_solve_timeout_s": "a speed command whose steps are not solved by then is dropped "
+                            "(the walk keeps its gait), s",
     "stream_on_success": "start streaming a gait as soon as a request served it",
     "bag_periods": "gait periods recorded in each bag",
     "max_queued_solves": "new speeds solved or waiting for a solver at once; more are "
@@ -88,7 +97,7 @@ class GaitNode(Node):
         for name in ServiceSettings.names():
             descriptor = ParameterDescriptor(description=PARAMETER_HELP.get(name, ""),
                                              read_only=name in ServiceSettings.READ_ONLY)
-            if name == "prewarm_speeds":  # an empty list has no type: declare the type
+            if name in ("prewarm_speeds", "walk_prewarm_speeds"):  # an empty list has no type
                 descriptor.type = ParameterType.PARAMETER_DOUBLE_ARRAY
                 self.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, descriptor)
             else:
@@ -116,6 +125,7 @@ class GaitNode(Node):
             cancel_callback=lambda goal_handle: CancelResponse.ACCEPT,
             goal_service_qos_profile=SERVICE_QOS, result_service_qos_profile=SERVICE_QOS,
             cancel_service_qos_profile=SERVICE_QOS, callback_group=group)
+        self.walking = WalkInterface(self, group)
         self.service.start_prewarm()
         service = self.resolve_service_name(self.get_gait_srv.srv_name)
         self.get_logger().info(
@@ -133,9 +143,8 @@ class GaitNode(Node):
             except ParameterUninitializedException:
                 values[n] = getattr(ServiceSettings(), n)
         values.update({p.name: p.value for p in overrides if p.name in values})
-        if values["prewarm_speeds"] is None:
-            values["prewarm_speeds"] = ()
-        values["prewarm_speeds"] = tuple(float(v) for v in values["prewarm_speeds"])
+        for name in ("prewarm_speeds", "walk_prewarm_speeds"):
+            values[name] = tuple(float(v) for v in values[name] or ())
         return ServiceSettings(**values)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -182,7 +191,9 @@ class GaitNode(Node):
             return None
         traj = self._trajectory_of(answer)
         settings = self.settings
-        gait = StreamGait((answer.key, settings.trajectory_rate_hz), answer.period, traj)
+        entry = self.service.entry(answer.speed)
+        result = GaitResult(entry.solution, entry.cycle) if entry is not None else None
+        gait = StreamGait((answer.key, settings.trajectory_rate_hz), answer.period, traj, result)
         self.streamer.offer(gait, stream=settings.stream_on_success)
         return traj
 
@@ -290,6 +301,7 @@ class GaitNode(Node):
 
     def destroy_node(self):
         self.streamer.close()
+        self.walking.close()
         self.service.close()
         return super().destroy_node()
 

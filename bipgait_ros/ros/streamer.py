@@ -122,12 +122,25 @@ class StreamMessages:
 
 class StreamGait:
     """What a stream plays: the gait's identity (any hashable, e.g. its cache key), its
-    period and the JointTrajectory latched with it (or None)."""
+    period (looped) and the JointTrajectory latched with it (or None); ``result``: the
+    solved cycle behind it (a ``GaitResult``), for a walk that takes the stream over.
 
-    __slots__ = ("key", "period", "trajectory_msg")
+    A walk (``export.walk_stream.WalkSampler``) is played the same way: it has the same
+    ``key``, ``period``, ``trajectory_msg`` and :meth:`sample`, plus ``events`` (the
+    batch rows where its step or phase changes) and ``end_time()``."""
 
-    def __init__(self, key, period, trajectory_msg=None):
-        self.key, self.period, self.trajectory_msg = key, period, trajectory_msg
+    __slots__ = ("key", "period", "trajectory_msg", "result")
+    events = ()
+
+    def __init__(self, key, period, trajectory_msg=None, result=None):
+        self.key, self.period, self.trajectory_msg, self.result = key, period, trajectory_msg, result
+
+    def sample(self, times):
+        """The looped period at stream times ``times``."""
+        return rc.sample(self.period, times, loop=True)
+
+    def end_time(self):
+        return None  # a looped period never ends
 
 
 class _Stream:
@@ -144,6 +157,7 @@ class _Stream:
         self.k = 0
         self.kb = self.kb_end = 0   # the loaded batch holds samples kb .. kb_end - 1
         self.stamps: list[int] = []
+        self.events: set = set()
         self.batch_n = max(1, int(round(BATCH_S * rate_hz)))
 
     def due(self, k: int) -> float:
@@ -159,10 +173,16 @@ class _Stream:
         """Interpolate the batch of samples from k on."""
         self.kb, self.kb_end = self.k, self.k + self.batch_n
         ks = np.arange(self.kb, self.kb_end)
-        batch = rc.sample(self.gait.period, self.t0 + ks / self.rate_hz, loop=True)
+        batch = self.gait.sample(self.t0 + ks / self.rate_hz)
         self.msgs.load(batch)
         self.scene.load(batch)
         self.stamps = [self.stamp_ns(int(k)) for k in ks]
+        self.events = set(self.gait.events)
+
+    def ended(self, k: int) -> bool:
+        """Sample k is past the end of a walk that stops."""
+        end = self.gait.end_time()
+        return end is not None and self.time(k) > end + 0.5 / self.rate_hz
 
 
 class GaitStreamer:
@@ -196,6 +216,13 @@ class GaitStreamer:
         self.skipped = 0
         self.late_max_s = 0.0
         self._offered: StreamGait | None = None
+        self.current = None             # what is streamed now (a StreamGait or a walk), or None
+        # Walk callbacks, called in the stream thread (keep them short):
+        # on_walk_event(walk, row, walk time, stamp ns): after publishing a batch row of
+        # walk.events; on_walk_end(walk, last walk time published, stamp ns at walk time 0)
+        # when a walk stops streaming (replaced, stopped, ended at rest, closed).
+        self.on_walk_event = None
+        self.on_walk_end = None
         self._thread = threading.Thread(target=self._run, name="bipgait-stream", daemon=True)
         self._thread.start()
 
@@ -237,6 +264,13 @@ class GaitStreamer:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"stream rate must be a positive number, got {rate_hz!r}")
         self._call("rate", rate_hz)
+
+    def walk(self, make) -> object:
+        """Stream a walk from now on: ``make(t, current)`` (called in the stream thread
+        with the stream time of the next tick, 0 if not streaming, and what is streamed
+        now) returns (the walk sampler, the walk time to play it from); the tick grid
+        and the stamps continue."""
+        return self._call("walk", make)
 
     def close(self) -> None:
         """Stop streaming and end the thread."""
@@ -281,12 +315,18 @@ class GaitStreamer:
                     return
                 continue
             try:
+                if stream.ended(stream.k):
+                    self._end_walk(stream)
+                    stream = None
+                    self.key = self.current = None
+                    continue
                 self._tick(stream, monotonic, sleep)
             except Exception as exc:  # noqa: BLE001 - e.g. the context shut down under us
                 if self.node.context.ok():
                     self.node.get_logger().error(f"streaming stopped: {exc!r}")
+                self._end_walk(stream)
                 stream = None
-                self.key = None
+                self.key = self.current = None
 
     def _apply(self, stream, name, args):
         """Carry out one command; (the stream now, the reply)."""
@@ -310,8 +350,14 @@ class GaitStreamer:
                 return None, None
             # the same gait from the period time of the next tick on, at the new rate
             return self._begin(stream, stream.gait, stream.time(stream.k), latch=False), None
+        if name == "walk":
+            (make,) = args
+            t = stream.time(stream.k) if stream is not None else 0.0
+            walk, t0 = make(t, stream.gait if stream is not None else None)
+            return self._begin(stream, walk, t0, latch=False), walk
         if name in ("stop", "quit"):
-            self.key = None
+            self._end_walk(stream)
+            self.key = self.current = None
             return None, stream is not None
         raise ValueError(f"unknown stream command {name!r}")
 
@@ -330,6 +376,9 @@ class GaitStreamer:
             stamp0 = now_ns if self.last_stamp_ns is None else max(now_ns,
                                                                   self.last_stamp_ns + step_ns)
         stream = _Stream(gait, self.rate_hz, due0, stamp0, t0)
+        if current is not None and current.gait is not gait:
+            self._end_walk(current)
+        self.current = gait
         if latch and gait.trajectory_msg is not None:
             self.pubs["trajectory"].publish(gait.trajectory_msg)
         self.key = gait.key if gait.key is not None else id(gait)
@@ -337,6 +386,17 @@ class GaitStreamer:
         self.skipped = 0
         self.late_max_s = 0.0
         return stream
+
+    def _end_walk(self, stream: _Stream | None) -> None:
+        """Tell on_walk_end that ``stream``'s walk stops streaming (not for a looped gait)."""
+        if stream is None or isinstance(stream.gait, StreamGait) or self.on_walk_end is None or stream.k == 0:
+            return
+        last = stream.k - 1
+        try:
+            self.on_walk_end(stream.gait, stream.time(last),
+                             stream.stamp_ns(last) - int(round(stream.time(last) * 1e9)))
+        except Exception as exc:  # noqa: BLE001 - a recording must not stop the stream
+            self.node.get_logger().error(f"recording the walk failed: {exc!r}")
 
     def _tick(self, stream: _Stream, monotonic, sleep) -> None:
         """Publish sample ``stream.k`` at its deadline (or skip it if long overdue)."""
@@ -362,3 +422,5 @@ class GaitStreamer:
         self.last_stamp_ns = stream.stamps[i]
         self.published += 1
         stream.k = k + 1
+        if i in stream.events and self.on_walk_event is not None:
+            self.on_walk_event(stream.gait, i, stream.time(k), stream.stamps[i])

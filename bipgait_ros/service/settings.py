@@ -80,11 +80,18 @@ class ServiceSettings:
     bag_periods: int = 1
     max_queued_solves: int = 16
     seed_dir: str = ""  # a `bipgait sweep` output: its gaits of this robot file seed the cache
+    # Walking (docs/WALKING.md): transitions from these speeds to their 0.1 m/s neighbours
+    # are solved (or read from <cache_dir>/steps) at start-up; the largest speed change
+    # one transition step is asked to make; how long a speed command may wait for its steps.
+    walk_prewarm_speeds: tuple = ()
+    walk_max_speed_change: float = 0.2
+    walk_solve_timeout_s: float = 600.0
 
     # Parameters that define the solver, files or worker processes: fixed at start-up
     # (ROS read_only); the others may change while the node runs.
     READ_ONLY = ("robot_file", "cache_dir", "bag_dir", "knots_ds", "knots_ss", "max_iter",
-                 "solver_workers", "prewarm_speeds", "seed_dir") + QUALITY_FIELDS
+                 "solver_workers", "prewarm_speeds", "seed_dir", "walk_prewarm_speeds",
+                 "walk_max_speed_change", "walk_solve_timeout_s") + QUALITY_FIELDS
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
@@ -132,12 +139,16 @@ class ServiceSettings:
             self.gait_options()
         except ValueError as exc:
             raise InvalidSettings(str(exc)) from exc
-        for v in self.prewarm_speeds:
-            if not (isinstance(v, (int, float)) and math.isfinite(v)
-                    and self.min_speed <= v <= self.max_speed):
-                raise InvalidSettings(
-                    f"prewarm_speeds holds {v!r}; each must lie in [min_speed, max_speed] = "
-                    f"[{self.min_speed}, {self.max_speed}] m/s")
+        for name in ("prewarm_speeds", "walk_prewarm_speeds"):
+            for v in getattr(self, name):
+                if not (isinstance(v, (int, float)) and math.isfinite(v)
+                        and self.min_speed <= v <= self.max_speed):
+                    raise InvalidSettings(
+                        f"{name} holds {v!r}; each must lie in [min_speed, max_speed] = "
+                        f"[{self.min_speed}, {self.max_speed}] m/s")
+        for name in ("walk_max_speed_change", "walk_solve_timeout_s"):
+            if not _positive_finite(getattr(self, name)):
+                raise InvalidSettings(f"{name} = {getattr(self, name)!r} must be a positive finite number")
         return self
 
     def gait_options(self):

@@ -1,0 +1,253 @@
+"""The node's walking interfaces (issue 10): ``~/cmd_vel``, ``~/set_speed``, ``~/walk_state``,
+and the recording of every walk streamed.
+
+A thin layer over :class:`~bipgait_ros.gait.walk_engine.WalkEngine` (the rules),
+:class:`~bipgait_ros.service.walk_steps.WalkStepSource` (cycles from the GaitService,
+routes solved in a worker process) and :class:`~bipgait_ros.export.walk_stream.WalkSampler`
+(the walk in ROS quantities), played by the node's one
+:class:`~bipgait_ros.ros.streamer.GaitStreamer`:
+
+* a speed command while a GetGait gait is streamed takes that stream over: its looped
+  period is the walk of its cycle repeated, so the walk continues it sample for sample
+  (same tick grid, same base x) and the change follows as a route of steps;
+* a speed from rest waits for its start step, then starts a stream of the new walk;
+* ``~/walk_state`` at every step and phase switch of the stream (from the stream
+  thread, with the stamp of the sample) and at every change of plan;
+* a walk that stops streaming (replaced by a GetGait stream, ``~/stop_stream``, ended at
+  rest, node shut down) is recorded as a rosbag2 bag ``<bag_dir>/walk_<UTC>_<steps>``
+  of the walk up to the last sample streamed, stamped as streamed
+  (``export.bag.write_gait_bag(loop=False)``), which ``bipgait replay`` plays.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Twist
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from bipgait_interfaces.msg import PlannedStep as PlannedStepMsg
+from bipgait_interfaces.msg import WalkState
+from bipgait_interfaces.srv import SetSpeed
+from bipgait_ros.export import ros_convention as rc
+from bipgait_ros.export.bag import write_gait_bag
+from bipgait_ros.export.walk_stream import WalkSampler
+from bipgait_ros.gait.cycle import DOUBLE_SUPPORT
+from bipgait_ros.gait.walk import Walk
+from bipgait_ros.gait.walk_engine import SpeedRequest, WalkEngine
+from bipgait_ros.ros.client import SERVICE_QOS
+from bipgait_ros.ros.streamer import StreamGait
+from bipgait_ros.service.walk_steps import WalkStepSource
+
+WALK_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""Reliable; the last 20 kept for late subscribers (a few steps' switches)."""
+HORIZON_S = 0.15
+"""The next step is committed this long before a step boundary: more than the stream's
+0.1 s batch, so a route ready by then starts at that boundary."""
+CMD_VEL_TOLERANCE = 1e-9
+"""|component| above which a Twist's components other than linear.x count as given."""
+
+
+def _time(ns: int) -> Time:
+    sec, nanosec = divmod(max(int(ns), 0), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def planned_msgs(planned) -> list:
+    return [PlannedStepMsg(index=p.index, kind=p.kind, from_speed=float(p.from_speed), to_speed=float(p.to_speed),
+                           start_time=float(p.start_time), duration=float(p.duration),
+                           step_length=float(p.step_length), committed=p.committed) for p in planned]
+
+
+class WalkInterface:
+    """Wires the walk engine to ``node`` (a GaitNode) and its streamer."""
+
+    def __init__(self, node, group):
+        self.node = node
+        settings = node.settings
+        self.streamer = node.streamer
+        self.source = WalkStepSource(node.service, settings.walk_max_speed_change)
+        self.engine = WalkEngine(self.source, HORIZON_S, settings.walk_solve_timeout_s, self._on_change)
+        self.sampler: WalkSampler | None = None
+        self._lock = threading.RLock()
+        self._jobs = ThreadPoolExecutor(1, thread_name_prefix="bipgait-walk-jobs")
+        self._stamp_origin: int | None = None   # stream stamp (ns) at walk time 0
+        self.bags: list[str] = []
+        self.state_pub = node.create_publisher(WalkState, "~/walk_state", WALK_STATE_QOS)
+        self.set_speed_srv = node.create_service(SetSpeed, "~/set_speed", self._on_set_speed,
+                                                 qos_profile=SERVICE_QOS, callback_group=group)
+        self.cmd_vel_sub = node.create_subscription(Twist, "~/cmd_vel", self._on_cmd_vel, 10,
+                                                    callback_group=group)
+        self.timer = node.create_timer(1.0, lambda: self.engine.advance(self.engine.time), callback_group=group)
+        self.streamer.on_walk_event = self._on_walk_event
+        self.streamer.on_walk_end = self._on_walk_end
+        self._prewarm(settings.walk_prewarm_speeds)
+
+    # ----------------------------------------------------------------- commands
+    def command(self, speed: float):
+        """Give the engine a speed command (taking a GetGait stream over first)."""
+        with self._lock:
+            try:
+                self.source.check_speed(speed)
+            except ValueError:
+                pass  # the engine refuses it with the reason
+            else:
+                self._take_over()
+            return self.engine.command(SpeedRequest(speed, self.engine.time))
+
+    def _take_over(self) -> None:
+        """If a GetGait gait streams (a looped period), continue it as a walk."""
+        current = self.streamer.current
+        if not isinstance(current, StreamGait) or current.result is None:
+            return
+        speed = float(current.result.cycle.speed)
+        step = self.source.adopt(speed, current.result)
+
+        def make(t, streamed):
+            if streamed is not current:
+                raise RuntimeError("the stream changed while a walk took it over")
+            self.engine.begin(step, t)
+            return self._new_sampler(), t
+
+        self.streamer.walk(make)
+
+    def _new_sampler(self) -> WalkSampler:
+        self.sampler = WalkSampler(self.engine, key=("walk", time.monotonic_ns()))
+        return self.sampler
+
+    async def _on_set_speed(self, request, response):
+        try:
+            future = self.command(request.speed)
+            if not future.done():
+                await self.node._until(future)
+            answer = future.result()
+        except Exception as exc:  # noqa: BLE001 - keep serving whatever a request does
+            self.node.get_logger().error(f"set_speed {request.speed}: {exc!r}")
+            response.accepted, response.reason = False, f"internal error: {exc}"
+            return response
+        response.accepted, response.reason = answer.accepted, answer.reason
+        response.speed = float(answer.speed)
+        response.start_step, response.start_time = int(answer.start_step), float(answer.start_time)
+        origin = self._stamp_origin
+        if answer.accepted and origin is not None and math.isfinite(answer.start_time):
+            response.start_stamp = _time(origin + int(round(answer.start_time * 1e9)))
+        response.planned_steps = planned_msgs(answer.planned)
+        self.node.get_logger().info(f"set_speed {request.speed} -> accepted={answer.accepted}: {answer.reason}")
+        return response
+
+    def _on_cmd_vel(self, msg: Twist) -> None:
+        others = {"linear.y": msg.linear.y, "linear.z": msg.linear.z, "angular.x": msg.angular.x,
+                  "angular.y": msg.angular.y, "angular.z": msg.angular.z}
+        given = {k: v for k, v in others.items() if not abs(v) <= CMD_VEL_TOLERANCE}
+        if given:
+            reason = (f"cmd_vel refused: this sagittal walker takes only linear.x (m/s); got "
+                      + ", ".join(f"{k} = {v:g}" for k, v in given.items()) + "; send them as 0")
+            self.node.get_logger().warning(reason)
+            self.publish_state(event=reason)
+            return
+        future = self.command(msg.linear.x)
+        future.add_done_callback(lambda f: f.exception() is None and not f.result().accepted and
+                                 self.node.get_logger().warning(f"cmd_vel {msg.linear.x}: {f.result().reason}"))
+
+    # ----------------------------------------------------------------- state
+    def _on_change(self, event: str) -> None:
+        """The plan changed (any thread). A walk from rest starts its stream here."""
+        self.publish_state(event=event)
+        if self.sampler is None and self.engine.walk.steps:
+            self._jobs.submit(self._start_stream)
+
+    def _start_stream(self) -> None:
+        with self._lock:
+            if self.sampler is not None or not self.engine.walk.steps or self.engine.time > 0.0:
+                return  # streaming already, or not a fresh walk from rest
+            self.streamer.walk(lambda t, streamed: (self._new_sampler(), 0.0))
+
+    def publish_state(self, event: str = "", row: int | None = None, t: float | None = None,
+                      stamp_ns: int | None = None) -> None:
+        engine = self.engine
+        t = engine.time if t is None else t
+        k = engine.step_index(t)
+        steps, starts = engine.snapshot()
+        msg = WalkState(state=engine.state(t).value, current_speed=engine.current_speed(t),
+                        target_speed=float(engine.target), step_index=k if 0 <= k < len(steps) else -1,
+                        walk_time=float(t), event=event or engine.last_event)
+        if 0 <= k < len(steps):
+            step = steps[k]
+            local = t - starts[k]
+            msg.step_kind = step.kind
+            i = min(int(np.searchsorted(step.t - step.t[0], local, side="right")) - 1, len(step.phase) - 1)
+            msg.phase = "DS" if int(step.phase[max(i, 0)]) == DOUBLE_SUPPORT else "SS"
+            msg.time_into_step = float(local)
+        if stamp_ns is None:
+            stamp_ns = (self._stamp_origin + int(round(t * 1e9)) if self._stamp_origin is not None
+                        else self.node.get_clock().now().nanoseconds)
+        msg.stamp = _time(stamp_ns)
+        msg.planned_steps = planned_msgs(engine.planned(t))
+        self.state_pub.publish(msg)
+
+    def _on_walk_event(self, sampler, row: int, t: float, stamp_ns: int) -> None:
+        """Stream thread: a step or phase switch was just published."""
+        if sampler is not self.sampler:
+            return
+        self._stamp_origin = stamp_ns - int(round(t * 1e9))
+        self.publish_state(row=row, t=t, stamp_ns=stamp_ns)
+
+    # ----------------------------------------------------------------- recording
+    def _on_walk_end(self, sampler, t_last: float, stamp0_ns: int) -> None:
+        """Stream thread: ``sampler``'s walk stops streaming: record it, and forget it
+        unless it ended at rest."""
+        steps, starts = sampler.engine.snapshot() if sampler is self.sampler else ([], [])
+        if not steps:
+            return
+        k_last = max(i for i, s in enumerate(starts) if s <= t_last)
+        self._jobs.submit(self._record, steps[: k_last + 1], t_last, stamp0_ns, self.streamer.rate_hz)
+        if sampler is self.sampler:
+            self.sampler = None
+            self._stamp_origin = None
+            if not self.engine.ended:
+                self._jobs.submit(self.engine.reset, "the walk stream stopped: idle, at rest")
+
+    def _record(self, steps, t_last: float, stamp0_ns: int, rate_hz: float) -> str:
+        settings = self.node.settings
+        bag_dir = settings.resolved_bag_dir()
+        name = time.strftime("walk_%Y%m%dT%H%M%S", time.gmtime()) + f"_{len(steps)}steps"
+        try:
+            bag_dir.mkdir(parents=True, exist_ok=True)
+            walk = Walk(list(steps), [])
+            period = rc.ros_period_from_walk(steps, walk.x_offsets, end_time=max(t_last, 1e-3))
+            path = write_gait_bag(period, bag_dir, name, rate_hz=rate_hz, start_time_ns=stamp0_ns, loop=False,
+                                  namespace=self.node.get_fully_qualified_name(),
+                                  custom_data={"bipgait.walk_steps": str(len(steps)),
+                                               "bipgait.walk_kinds": " ".join(s.kind for s in steps)})
+        except (OSError, ValueError) as exc:
+            self.node.get_logger().error(f"the walk of {len(steps)} steps was not recorded: {exc}")
+            return ""
+        self.bags.append(str(path))
+        self.node.get_logger().info(f"walk of {len(steps)} steps ({t_last:.2f} s) recorded in {path}")
+        return str(path)
+
+    # ----------------------------------------------------------------- start-up, shutdown
+    def _prewarm(self, speeds) -> None:
+        """Solve (or read) the transitions from each speed to its neighbours on the grid."""
+        r = 0.1
+        for v in speeds:
+            for w in (round(v - r, 6), round(v + r, 6)):
+                try:
+                    self.source.check_speed(w)
+                except ValueError:
+                    continue
+                future = self.source.route(v, w)
+                future.add_done_callback(lambda f, v=v, w=w: self.node.get_logger().info(
+                    f"prewarm transition {v:.2f} -> {w:.2f} m/s: "
+                    + ("ready" if f.exception() is None else f"failed: {f.exception()}")))
+
+    def close(self) -> None:
+        self.streamer.on_walk_event = None
+        self._jobs.shutdown(wait=True)
+        self.source.close()
+
