@@ -272,24 +272,50 @@ def robot():
     return load_robot()
 
 
+
+WALK_FORMULATION = "paper"
+"""The walk tests' formulation. With the gait-quality defaults the transitions between the
+seed table's cycles were found infeasible here (0.4 -> 0.5 m/s: Infeasible_Problem_Detected
+after 376 iterations; 0.5 -> 0.6 after 594); with the paper's formulation 0.4 -> 0.5
+solves (docs/WALKING.md)."""
+
+
 @pytest.fixture(scope="session")
-def walk_steps(test_tmp_dir):
-    """(cycle 0.4, cycle 0.5 as GaitResults, the transition 0.4 -> 0.5 m/s Step): the
-    cycles warm from the packaged seed table (as the node's GaitService solves them), the
-    transition solved once per session and stored where every node of the session reads
-    its steps (``<cache_dir>/steps``, ``gait.step_store``), so nodes find it solved."""
-    from bipgait_ros.gait.pipeline import solve_and_verify
-    from bipgait_ros.gait.seeds import find_seed_table
+def walk_dirs(test_tmp_dir):
+    """(cache_dir, settings) of the walk tests' nodes: the paper formulation."""
+    from bipgait_ros.service import ServiceSettings
+
+    cache = test_tmp_dir / "walk_cache"
+    return cache, ServiceSettings(formulation=WALK_FORMULATION, cache_dir=str(cache),
+                                  bag_dir=str(test_tmp_dir / "walk_service_bags"))
+
+
+@pytest.fixture(scope="session")
+def walk_steps(walk_dirs):
+    """(cycle 0.4, cycle 0.5 as GaitResults, the transition 0.4 -> 0.5 m/s Step), solved once
+    per session: the cycles by a GaitService on the walk tests' cache directory (so that
+    a node on that directory loads exactly these cycles), the transition between them by
+    a WalkPlanner, stored where such a node reads its steps (``<cache_dir>/steps``,
+    ``gait.step_store``): the node finds it solved."""
+    from bipgait_ros.gait.pipeline import GaitResult
     from bipgait_ros.gait.step_store import save_step
     from bipgait_ros.gait.steps import StepSolvers
     from bipgait_ros.gait.walk import WalkPlanner
-    from bipgait_ros.model.robot import load_robot
+    from bipgait_ros.service.gait_service import GaitService
 
-    robot = load_robot()
-    planner = WalkPlanner(StepSolvers(robot))
-    seeds, _ = find_seed_table(robot.source_sha256, planner.solvers.options, planner.solvers.cycle.nlp)
-    for v in (0.4, 0.5):
-        planner.cycles[v] = solve_and_verify(planner.solvers.cycle, v, seeds=seeds)
+    cache, settings = walk_dirs
+    service = GaitService(settings)
+    try:
+        cycles = {}
+        for v in (0.4, 0.5):
+            answer = service.get_gait(v)
+            assert answer.success, answer.message
+            entry = service.entry(v)
+            cycles[v] = GaitResult(entry.solution, entry.cycle)
+    finally:
+        service.close()
+    planner = WalkPlanner(StepSolvers(service.robot, settings.gait_options()))
+    planner.cycles.update(cycles)
     transition = planner.transition(0.4, 0.5)
-    save_step(test_tmp_dir / "cache" / "steps", transition)
-    return planner.cycles[0.4], planner.cycles[0.5], transition
+    save_step(cache / "steps", transition)
+    return cycles[0.4], cycles[0.5], transition

@@ -43,6 +43,11 @@ class WalkSampler:
             self._parts[key] = (rc.ros_step_period(step, k), step)  # keep the step alive with its id
         return self._parts[key][0]
 
+    def prepare(self, step) -> None:
+        """Convert ``step`` for both legs now (e.g. a cycle to be repeated), not in a batch."""
+        self._part(0, step)
+        self._part(1, step)
+
     @property
     def period(self) -> rc.RosPeriod:
         """The first step, in ROS quantities (what the stream's messages are built from)."""

@@ -250,6 +250,17 @@ class WalkPlanner:
             middle = _grid(a + math.copysign(self.resolution, b - a), self.resolution)
         return self.bridge(a, middle) + self.bridge(middle, b)
 
+    def route(self, a: float, b: float) -> list[Step]:
+        """The steps from cycle speed a to b, either of them 0 for rest: a start, a stop,
+        or transitions (none if a == b)."""
+        if a == b:
+            return []
+        if a == 0.0:
+            return self.start_to(b)
+        if b == 0.0:
+            return self.stop_from(a)
+        return self.bridge(a, b)
+
     def start_to(self, b: float) -> list[Step]:
         """From rest to cycle speed b: a start into the fastest speed <= b it can reach, then transitions."""
         v = b
@@ -305,15 +316,7 @@ def plan_walk(planner: WalkPlanner, plan: list[tuple[int, float]]) -> Walk:
     speed = 0.0  # the cycle speed at the end of the walk so far; 0 = at rest
     for n, (k, target) in enumerate(commands):
         until = commands[n + 1][0] if n + 1 < len(commands) else None
-        if target == speed:
-            route = []
-        elif speed == 0.0:
-            route = planner.start_to(target)
-        elif target == 0.0:
-            route = planner.stop_from(speed)
-        else:
-            route = planner.bridge(speed, target)
-        walk.extend(route)
+        walk.extend(planner.route(speed, target))
         speed = target
         while until is not None and len(walk.steps) < until and speed != 0.0:  # walk on in this gait
             walk.append(planner.cycle_step(speed))

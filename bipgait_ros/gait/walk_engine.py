@@ -350,8 +350,8 @@ class WalkEngine:
             except WalkError as err:
                 exc = err
         if exc is not None:
-            reason = (f"keeping {self.speed:.2f} m/s: no steps to {p.target:.2f} m/s "
-                      f"({type(exc).__name__}: {exc})")
+            why = getattr(exc, "reason", "") or type(exc).__name__  # GaitFailure's reason, e.g. infeasible
+            reason = f"keeping {self.speed:.2f} m/s: no steps to {p.target:.2f} m/s ({why}: {exc})"
             self.last_event = reason
             events.append(reason)
             self._answer(p.waiting, SpeedResponse(False, reason, p.target, planned=self.planned()))

@@ -217,6 +217,7 @@ class GaitStreamer:
         self.late_max_s = 0.0
         self._offered: StreamGait | None = None
         self.current = None             # what is streamed now (a StreamGait or a walk), or None
+        self.stream_time = 0.0          # its time at the next tick (s; read by others as a hint)
         # Walk callbacks, called in the stream thread (keep them short):
         # on_walk_event(walk, row, walk time, stamp ns): after publishing a batch row of
         # walk.events; on_walk_end(walk, last walk time published, stamp ns at walk time 0)
@@ -422,5 +423,6 @@ class GaitStreamer:
         self.last_stamp_ns = stream.stamps[i]
         self.published += 1
         stream.k = k + 1
+        self.stream_time = stream.time(k + 1)
         if i in stream.events and self.on_walk_event is not None:
             self.on_walk_event(stream.gait, i, stream.time(k), stream.stamps[i])

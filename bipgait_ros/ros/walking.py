@@ -101,20 +101,28 @@ class WalkInterface:
             return self.engine.command(SpeedRequest(speed, self.engine.time))
 
     def _take_over(self) -> None:
-        """If a GetGait gait streams (a looped period), continue it as a walk."""
+        """If a GetGait gait streams (a looped period), continue it as a walk. The walk of
+        its cycle up to now and the sampler's conversions are built here, so that the
+        stream thread only tops the walk up to the tick it switches at."""
         current = self.streamer.current
         if not isinstance(current, StreamGait) or current.result is None:
             return
-        speed = float(current.result.cycle.speed)
-        step = self.source.adopt(speed, current.result)
+        step = self.source.adopt(float(current.result.cycle.speed), current.result)
+        self.engine.begin(step, self.streamer.stream_time)
+        sampler = WalkSampler(self.engine, key=("walk", time.monotonic_ns()))
+        sampler.prepare(step)
 
         def make(t, streamed):
             if streamed is not current:
                 raise RuntimeError("the stream changed while a walk took it over")
-            self.engine.begin(step, t)
-            return self._new_sampler(), t
+            self.engine.advance(t)
+            self.sampler = sampler
+            return sampler, t
 
-        self.streamer.walk(make)
+        try:
+            self.streamer.walk(make)
+        except RuntimeError as exc:
+            self.engine.reset(f"not taken over: {exc}")
 
     def _new_sampler(self) -> WalkSampler:
         self.sampler = WalkSampler(self.engine, key=("walk", time.monotonic_ns()))
@@ -170,7 +178,8 @@ class WalkInterface:
     def publish_state(self, event: str = "", row: int | None = None, t: float | None = None,
                       stamp_ns: int | None = None) -> None:
         engine = self.engine
-        t = engine.time if t is None else t
+        if t is None:  # a change of plan: describe the stream's present (the engine runs a batch ahead)
+            t = self.streamer.stream_time if self.sampler is not None else engine.time
         k = engine.step_index(t)
         steps, starts = engine.snapshot()
         msg = WalkState(state=engine.state(t).value, current_speed=engine.current_speed(t),

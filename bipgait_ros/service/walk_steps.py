@@ -103,12 +103,7 @@ def _solve_route(a: float, b: float, cycles: dict) -> Route:
     _load_stored(planner, _candidates(planner, a, b))
     before = set(planner.transitions)
     try:
-        if a == 0.0:
-            steps = planner.start_to(b)
-        elif b == 0.0:
-            steps = planner.stop_from(a)
-        else:
-            steps = planner.bridge(a, b)
+        steps = planner.route(a, b)
     finally:
         _save_new(planner, before)
     return Route(a, b, tuple(steps), planner.cycle_step(b) if b != 0.0 else None)
@@ -130,7 +125,9 @@ class WalkStepSource:
         self.store = cache / STEPS_DIR
         self._init = (str(settings.resolved_robot_file()), settings.gait_options(), self.limits,
                       str(self.store), os.getpid())
-        self._pool = None  # multiprocessing.Pool of one worker, started on the first route
+        # one worker, started now: its start-up (a spawned interpreter importing CasADi)
+        # takes seconds, which a first speed command would otherwise wait for
+        self._pool = multiprocessing.get_context("spawn").Pool(1, _init_worker, self._init)
         self._threads = ThreadPoolExecutor(2, thread_name_prefix="bipgait-walk")
         self._cycles: dict[float, GaitResult] = {}
         self._abandoned: set = set()
@@ -172,8 +169,6 @@ class WalkStepSource:
             else:  # a start or stop: the worker solves any slower cycle it falls back on
                 speeds = {max(a, b)}
             cycles = {v: self.cycle_result(v) for v in sorted(speeds)}
-            if self._pool is None:
-                self._pool = multiprocessing.get_context("spawn").Pool(1, _init_worker, self._init)
             self._pool.apply_async(_solve_route, (a, b, cycles), callback=lambda r: self._settle(out, r),
                                    error_callback=lambda e: self._settle(out, error=e))
         except BaseException as exc:  # noqa: BLE001 - the engine reports it
@@ -190,5 +185,4 @@ class WalkStepSource:
 
     def close(self) -> None:
         self._threads.shutdown(wait=False, cancel_futures=True)
-        if self._pool is not None:
-            self._pool.terminate()
+        self._pool.terminate()

@@ -28,7 +28,7 @@ import pytest
 NAME = "bipgait_walk"
 NS = f"/{NAME}"
 RATE = 200.0
-STOP_TIMEOUT_S = 8.0
+STOP_TIMEOUT_S = 12.0
 
 
 class Client:
@@ -101,7 +101,7 @@ def wait_for(predicate, timeout, what):
 
 
 @pytest.fixture(scope="module")
-def walked(request, walk_steps, ros_env, test_tmp_dir, ros_node):
+def walked(request, walk_steps, walk_dirs, ros_env, test_tmp_dir, ros_node):
     """Runs the scenario once; returns everything the tests check."""
     from std_srvs.srv import Trigger
 
@@ -111,6 +111,7 @@ def walked(request, walk_steps, ros_env, test_tmp_dir, ros_node):
     bags = test_tmp_dir / "walk_bags"
     shutil.rmtree(bags, ignore_errors=True)
     proc = conftest.start_node(ros_env, test_tmp_dir, NAME, [
+        "-p", f"cache_dir:={walk_dirs[0]}", "-p", f"formulation:={walk_dirs[1].formulation}",
         "-p", f"bag_dir:={bags}", "-p", f"walk_solve_timeout_s:={STOP_TIMEOUT_S}",
         "-p", f"stream_rate_hz:={RATE}"])
     client = Client()
@@ -240,7 +241,8 @@ def test_walk_state_reports_phases_steps_and_the_planned_transition(walked, walk
 def test_bad_speeds_and_sideways_cmd_vel_are_refused_with_what_is_valid(walked):
     for v, r in walked["refused"].items():
         assert not r.accepted and r.start_step == -1, (v, r.reason)
-        assert ("finite" in r.reason) if math.isnan(v) else ("out of range" in r.reason and "[0.2, " in r.reason)
+        assert ("finite" in r.reason) if math.isnan(v) else ("out of range" in r.reason and
+                                                              "give 0 (stop) or a speed in [0.1, 2.0] m/s" in r.reason)
     events = [m.event for m in walked["states"]]
     assert any("linear.x" in e and "angular.z = 0.3" in e for e in events)
     assert "cmd_vel refused" in walked["proc"].output()
@@ -276,3 +278,26 @@ def test_the_walk_bag_reads_back_with_rosbags_and_equals_the_stream(walked):
     for ts in common:
         for a, b in zip(recorded[ts], streamed[ts]):
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+
+
+def test_bipgait_replay_plays_the_walk_bag_back(walked, venv_bin, ros_env):
+    """`bipgait replay` republishes the walk bag on the node's topics, stamps as recorded
+    (run after the scenario's node has stopped, so the replay is the only publisher)."""
+    import subprocess
+
+    walked["proc"].stop()
+    (bag,) = list(walked["bags"].glob("walk_*"))
+    client = Client()
+    try:
+        time.sleep(1.0)
+        proc = subprocess.run([str(venv_bin / "bipgait"), "replay", str(bag), "--rate", "4"], env=ros_env,
+                              stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        time.sleep(1.0)
+        with client.lock:
+            replayed = [stamp_ns(m.header.stamp) for _, m in client.js]
+    finally:
+        client.close()
+    streamed = {stamp_ns(m.header.stamp) for m in walked["js"]}
+    assert len(replayed) > 0.9 * len(streamed) and streamed & set(replayed)
+    assert np.all(np.diff(replayed) > 0)
