@@ -363,14 +363,13 @@ def concatenate(parts, t, **scalars) -> RosPeriod:
                      **values, joint_names=first.joint_names, robot=first.robot)
 
 
-def ros_period_from_walk(steps, x_offsets, end_time: float | None = None) -> RosPeriod:
+def ros_period_from_walk(steps, x_offsets) -> RosPeriod:
     """A whole walk (a sequence of steps, e.g. ``gait.walk.Walk.steps``) as one RosPeriod.
 
     Step k as :func:`ros_step_period` (k, ``x_offsets[k]``), its times after the steps
     before; each junction sample is kept once (from the step before). ``step_time`` is
     half the walk's duration, so that ``period`` is the whole walk; ``speed`` is the mean
-    speed; ``step_index`` is k % 2. ``end_time``: cut the walk there (a walk streamed up
-    to that time; the last sample is interpolated at it).
+    speed; ``step_index`` is k % 2.
     """
     if not steps:
         raise ValueError("a walk needs at least one step")
@@ -382,15 +381,8 @@ def ros_period_from_walk(steps, x_offsets, end_time: float | None = None) -> Ros
         t_parts.append(part.t[first:] + t0)
         t0 += part.step_time
     distance = float(x_offsets[-1]) + float(steps[-1].step_length)
-    walk = concatenate(parts, np.concatenate(t_parts), step_length=distance / len(steps), step_time=0.5 * t0,
+    return concatenate(parts, np.concatenate(t_parts), step_length=distance / len(steps), step_time=0.5 * t0,
                        speed=distance / t0)
-    if end_time is None or end_time >= t0:
-        return walk
-    if not end_time > 0.0:
-        raise ValueError(f"end_time must be in (0, {t0}] s, got {end_time!r}")
-    keep = walk.t[walk.t < end_time - _TIME_SNAP]
-    cut = sample(walk, np.append(keep, end_time), loop=False)
-    return replace(cut, step_time=0.5 * float(end_time))
 
 
 def junction_mismatch(cycle: GaitCycle) -> dict:

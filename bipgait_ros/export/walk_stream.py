@@ -62,7 +62,9 @@ class WalkSampler:
         they need; sets :attr:`indices` and :attr:`events`."""
         times = np.asarray(times, dtype=float)
         self.engine.advance(float(times[-1]))
-        steps, starts = self.engine.snapshot()
+        return self._sample(*self.engine.snapshot(), times)
+
+    def _sample(self, steps, starts, times) -> rc.RosPeriod:
         starts = np.asarray(starts)
         while len(self._offsets) < len(steps):
             k = len(self._offsets)
@@ -82,3 +84,32 @@ class WalkSampler:
         self.events = [i for i, key in enumerate(keys) if key != (keys[i - 1] if i else self._last)]
         self._last = keys[-1]
         return batch
+
+
+class _Finished:
+    """A walk's committed steps, as an engine that commits nothing more."""
+
+    def __init__(self, steps, starts):
+        self.steps, self.starts = list(steps), list(starts)
+
+    def advance(self, until: float) -> None:
+        pass
+
+    def snapshot(self):
+        return self.steps, self.starts
+
+
+def recorded_walk(steps, starts, end_time: float, rate_hz: float) -> rc.RosPeriod:
+    """The walk as streamed at ``rate_hz`` from walk time 0 to ``end_time`` (a sample at
+    each k / rate, and at ``end_time``), sampled exactly as :class:`WalkSampler` samples
+    it (same step conversion, same times), as a RosPeriod on those times: what the node
+    records in a walk's bag (``write_gait_bag(loop=False)`` at the same rate takes these
+    samples as they are). ``starts``: the steps' start times as the engine has them."""
+    k_end = int(np.floor(end_time * rate_hz + 1e-6))
+    times = np.arange(k_end + 1, dtype=float) / rate_hz
+    if end_time - times[-1] > 1e-9:
+        times = np.append(times, end_time)
+    batch = WalkSampler(_Finished(steps, starts)).sample(times)
+    distance = float(sum(s.step_length for s in steps))
+    return replace(batch, step_time=0.5 * float(times[-1]), step_length=distance / len(steps),
+                   speed=distance / float(times[-1]))

@@ -1,5 +1,8 @@
 """Streams a gait period as time-indexed references: joint states, foot wrenches, base
-odometry (looping, base advancing), and latches the whole period as a JointTrajectory.
+odometry (looping, base advancing), and latches the whole period as a JointTrajectory;
+or a walk (``export.walk_stream.WalkSampler``: a growing queue of steps, sampled in
+the same batches, not looping; :meth:`GaitStreamer.walk`), with callbacks at its step
+and phase switches and when it stops streaming (for ``~/walk_state`` and its bag).
 
 A sleep-to-deadline loop in one long-lived thread that owns all stream state (STACK.md:
 an rclpy timer at 1 kHz reached only 965-997 Hz; the callers post commands to it, see
@@ -218,6 +221,7 @@ class GaitStreamer:
         self._offered: StreamGait | None = None
         self.current = None             # what is streamed now (a StreamGait or a walk), or None
         self.stream_time = 0.0          # its time at the next tick (s; read by others as a hint)
+        self.stamp_origin_ns = 0        # its stamp at time 0 (stamp = origin + time, ns)
         # Walk callbacks, called in the stream thread (keep them short):
         # on_walk_event(walk, row, walk time, stamp ns): after publishing a batch row of
         # walk.events; on_walk_end(walk, last walk time published, stamp ns at walk time 0)
@@ -377,6 +381,8 @@ class GaitStreamer:
             stamp0 = now_ns if self.last_stamp_ns is None else max(now_ns,
                                                                   self.last_stamp_ns + step_ns)
         stream = _Stream(gait, self.rate_hz, due0, stamp0, t0)
+        self.stamp_origin_ns = stamp0 - int(round(t0 * 1e9))
+        self.stream_time = t0
         if current is not None and current.gait is not gait:
             self._end_walk(current)
         self.current = gait
@@ -423,6 +429,6 @@ class GaitStreamer:
         self.last_stamp_ns = stream.stamps[i]
         self.published += 1
         stream.k = k + 1
-        self.stream_time = stream.time(k + 1)
         if i in stream.events and self.on_walk_event is not None:
             self.on_walk_event(stream.gait, i, stream.time(k), stream.stamps[i])
+        self.stream_time = stream.time(k + 1)  # after the event: a change reported now is stamped later

@@ -33,11 +33,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from bipgait_interfaces.msg import PlannedStep as PlannedStepMsg
 from bipgait_interfaces.msg import WalkState
 from bipgait_interfaces.srv import SetSpeed
-from bipgait_ros.export import ros_convention as rc
 from bipgait_ros.export.bag import write_gait_bag
-from bipgait_ros.export.walk_stream import WalkSampler
+from bipgait_ros.export.walk_stream import WalkSampler, recorded_walk
 from bipgait_ros.gait.cycle import DOUBLE_SUPPORT
-from bipgait_ros.gait.walk import Walk
 from bipgait_ros.gait.walk_engine import SpeedRequest, WalkEngine
 from bipgait_ros.ros.client import SERVICE_QOS
 from bipgait_ros.ros.streamer import StreamGait
@@ -76,8 +74,8 @@ class WalkInterface:
         self.sampler: WalkSampler | None = None
         self._lock = threading.RLock()
         self._jobs = ThreadPoolExecutor(1, thread_name_prefix="bipgait-walk-jobs")
-        self._stamp_origin: int | None = None   # stream stamp (ns) at walk time 0
         self.bags: list[str] = []
+        self._recorded = 0
         self.state_pub = node.create_publisher(WalkState, "~/walk_state", WALK_STATE_QOS)
         self.set_speed_srv = node.create_service(SetSpeed, "~/set_speed", self._on_set_speed,
                                                  qos_profile=SERVICE_QOS, callback_group=group)
@@ -141,9 +139,8 @@ class WalkInterface:
         response.accepted, response.reason = answer.accepted, answer.reason
         response.speed = float(answer.speed)
         response.start_step, response.start_time = int(answer.start_step), float(answer.start_time)
-        origin = self._stamp_origin
-        if answer.accepted and origin is not None and math.isfinite(answer.start_time):
-            response.start_stamp = _time(origin + int(round(answer.start_time * 1e9)))
+        if answer.accepted and self.streamer.current is not None and math.isfinite(answer.start_time):
+            response.start_stamp = _time(self.streamer.stamp_origin_ns + int(round(answer.start_time * 1e9)))
         response.planned_steps = planned_msgs(answer.planned)
         self.node.get_logger().info(f"set_speed {request.speed} -> accepted={answer.accepted}: {answer.reason}")
         return response
@@ -178,8 +175,9 @@ class WalkInterface:
     def publish_state(self, event: str = "", row: int | None = None, t: float | None = None,
                       stamp_ns: int | None = None) -> None:
         engine = self.engine
+        streaming = self.streamer.current is not None  # a walk, or the looped gait it continues
         if t is None:  # a change of plan: describe the stream's present (the engine runs a batch ahead)
-            t = self.streamer.stream_time if self.sampler is not None else engine.time
+            t = self.streamer.stream_time if streaming else engine.time
         k = engine.step_index(t)
         steps, starts = engine.snapshot()
         msg = WalkState(state=engine.state(t).value, current_speed=engine.current_speed(t),
@@ -193,7 +191,7 @@ class WalkInterface:
             msg.phase = "DS" if int(step.phase[max(i, 0)]) == DOUBLE_SUPPORT else "SS"
             msg.time_into_step = float(local)
         if stamp_ns is None:
-            stamp_ns = (self._stamp_origin + int(round(t * 1e9)) if self._stamp_origin is not None
+            stamp_ns = (self.streamer.stamp_origin_ns + int(round(t * 1e9)) if streaming
                         else self.node.get_clock().now().nanoseconds)
         msg.stamp = _time(stamp_ns)
         msg.planned_steps = planned_msgs(engine.planned(t))
@@ -203,7 +201,6 @@ class WalkInterface:
         """Stream thread: a step or phase switch was just published."""
         if sampler is not self.sampler:
             return
-        self._stamp_origin = stamp_ns - int(round(t * 1e9))
         self.publish_state(row=row, t=t, stamp_ns=stamp_ns)
 
     # ----------------------------------------------------------------- recording
@@ -214,21 +211,23 @@ class WalkInterface:
         if not steps:
             return
         k_last = max(i for i, s in enumerate(starts) if s <= t_last)
-        self._jobs.submit(self._record, steps[: k_last + 1], t_last, stamp0_ns, self.streamer.rate_hz)
+        self._jobs.submit(self._record, steps[: k_last + 1], starts[: k_last + 1], t_last, stamp0_ns,
+                          self.streamer.rate_hz)
         if sampler is self.sampler:
             self.sampler = None
-            self._stamp_origin = None
             if not self.engine.ended:
                 self._jobs.submit(self.engine.reset, "the walk stream stopped: idle, at rest")
 
-    def _record(self, steps, t_last: float, stamp0_ns: int, rate_hz: float) -> str:
+    def _record(self, steps, starts, t_last: float, stamp0_ns: int, rate_hz: float) -> str:
         settings = self.node.settings
         bag_dir = settings.resolved_bag_dir()
-        name = time.strftime("walk_%Y%m%dT%H%M%S", time.gmtime()) + f"_{len(steps)}steps"
+        now = time.time()
+        self._recorded += 1  # walks can end within one millisecond (a restart right after a start)
+        name = (time.strftime("walk_%Y%m%dT%H%M%S", time.gmtime(now)) + f"{int(now * 1000) % 1000:03d}"
+                f"_{self._recorded}_{len(steps)}steps")
         try:
             bag_dir.mkdir(parents=True, exist_ok=True)
-            walk = Walk(list(steps), [])
-            period = rc.ros_period_from_walk(steps, walk.x_offsets, end_time=max(t_last, 1e-3))
+            period = recorded_walk(steps, starts, t_last, rate_hz)
             path = write_gait_bag(period, bag_dir, name, rate_hz=rate_hz, start_time_ns=stamp0_ns, loop=False,
                                   namespace=self.node.get_fully_qualified_name(),
                                   custom_data={"bipgait.walk_steps": str(len(steps)),

@@ -34,7 +34,7 @@ STOP_TIMEOUT_S = 12.0
 class Client:
     """An rclpy node spinning in its own thread: subscriptions kept for the whole scenario."""
 
-    def __init__(self):
+    def __init__(self, name="bipgait_walk_test_client"):
         import rclpy
         from geometry_msgs.msg import Twist
         from nav_msgs.msg import Odometry
@@ -47,7 +47,7 @@ class Client:
 
         if not rclpy.ok():
             rclpy.init()
-        self.node = Node("bipgait_walk_test_client")
+        self.node = Node(name)
         self.lock = threading.Lock()
         self.js, self.odom, self.states = [], [], []
         deep = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
@@ -287,7 +287,7 @@ def test_bipgait_replay_plays_the_walk_bag_back(walked, venv_bin, ros_env):
 
     walked["proc"].stop()
     (bag,) = list(walked["bags"].glob("walk_*"))
-    client = Client()
+    client = Client("bipgait_walk_replay_client")
     try:
         time.sleep(1.0)
         proc = subprocess.run([str(venv_bin / "bipgait"), "replay", str(bag), "--rate", "4"], env=ros_env,

@@ -1,0 +1,141 @@
+"""Benchmark (issue 10): time from a ``~/set_speed`` call to the first streamed sample of the
+new speed's first step, through a real node over loopback DDS. Not a test.
+
+A node of its own (fresh cache and bag directories, ``--formulation``, default the
+paper's: with the gait-quality defaults no transition was obtained, docs/WALKING.md)
+streams ``--from`` m/s (GetGait, looped); ``~/set_speed --to`` is then called and timed
+to its answer and to the first ``~/joint_states`` sample stamped at or after the answer's
+``start_stamp``. Repeated ``--repeats`` times (each repetition restarts the looped stream
+with GetGait ``--from``, which ends the walk): the first repetition solves the transition
+(nothing prewarmed: the cycles come from the node's GaitService, the transition from the
+walk worker's solve); the later ones find it in the worker's cache, which is what a
+transition prewarmed at start-up (``walk_prewarm_speeds``) gives.
+
+    .venv/bin/python benchmarks/bench_walk_node.py --repeats 6 --json benchmarks/results/walk_node.json
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import signal
+import statistics
+import subprocess
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+VENV_BIN = REPO / ".venv" / "bin"
+
+for _v in ("ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS", "ROS_DISCOVERY_SERVER",
+           "FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
+    os.environ.pop(_v, None)
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("ROS_DOMAIN_ID", "161")
+
+
+def stamp_ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--from", dest="v_from", type=float, default=0.4)
+    ap.add_argument("--to", dest="v_to", type=float, default=0.5)
+    ap.add_argument("--repeats", type=int, default=6)
+    ap.add_argument("--formulation", default="paper")
+    ap.add_argument("--json", type=Path)
+    args = ap.parse_args()
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    from bipgait_interfaces.srv import GetGait, SetSpeed
+
+    work = Path(tempfile.mkdtemp(prefix="bench_walk_node_"))
+    log = open(work / "node.log", "wb")
+    node_proc = subprocess.Popen(
+        [str(VENV_BIN / "bipgait_node"), "--ros-args", "--params-file", str(REPO / "config" / "bipgait_node.yaml"),
+         "-p", f"cache_dir:={work / 'cache'}", "-p", f"bag_dir:={work / 'bags'}",
+         "-p", f"formulation:={args.formulation}"], stdout=log, stderr=subprocess.STDOUT)
+    rclpy.init()
+    node = Node("bench_walk_node")
+    received: list[tuple[float, int]] = []
+    lock = threading.Lock()
+
+    def got(msg):
+        with lock:
+            received.append((time.monotonic(), stamp_ns(msg.header.stamp)))
+
+    node.create_subscription(JointState, "/bipgait/joint_states", got,
+                             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    threading.Thread(target=executor.spin, daemon=True).start()
+
+    def call(srv_type, name, request, timeout=1800.0):
+        client = node.create_client(srv_type, name)
+        assert client.wait_for_service(timeout_sec=60.0), f"{name} did not appear"
+        future = client.call_async(request)
+        end = time.monotonic() + timeout
+        while not future.done():
+            assert time.monotonic() < end, f"{name}: no answer within {timeout} s"
+            time.sleep(0.005)
+        node.destroy_client(client)
+        return future.result()
+
+    runs = []
+    load = [os.getloadavg()[0]]
+    try:
+        for rep in range(args.repeats):
+            r = call(GetGait, "/bipgait/get_gait", GetGait.Request(speed=args.v_from))
+            assert r.success, r.message
+            time.sleep(1.5)
+            t0 = time.monotonic()
+            s = call(SetSpeed, "/bipgait/set_speed", SetSpeed.Request(speed=args.v_to))
+            t_answer = time.monotonic() - t0
+            if not s.accepted:
+                runs.append({"repeat": rep, "accepted": False, "reason": s.reason, "answer_s": t_answer})
+                print(runs[-1], flush=True)
+                continue
+            start = stamp_ns(s.start_stamp)
+            while True:
+                with lock:
+                    first = next((t for t, st in received if st >= start), None)
+                if first is not None:
+                    break
+                time.sleep(0.005)
+            runs.append({"repeat": rep, "accepted": True, "answer_s": t_answer, "first_sample_s": first - t0,
+                         "start_step": s.start_step, "start_time": s.start_time,
+                         "kinds": [p.kind for p in s.planned_steps if p.index >= s.start_step]})
+            print(runs[-1], flush=True)
+            load.append(os.getloadavg()[0])
+    finally:
+        executor.shutdown(timeout_sec=2.0)
+        node.destroy_node()
+        rclpy.try_shutdown()
+        node_proc.send_signal(signal.SIGINT)
+        node_proc.wait(timeout=60)
+    cached = [r["first_sample_s"] for r in runs[1:] if r["accepted"]]
+    result = {
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores (shared)", "load_average_1min": load,
+        "from": args.v_from, "to": args.v_to, "formulation": args.formulation, "runs": runs,
+        "uncached_first_sample_s": runs[0].get("first_sample_s"),
+        "cached_first_sample_median_s": statistics.median(cached) if cached else None,
+    }
+    print(json.dumps({k: v for k, v in result.items() if k != "runs"}, indent=1))
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
