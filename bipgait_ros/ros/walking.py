@@ -243,6 +243,8 @@ class WalkInterface:
     def _prewarm(self, speeds) -> None:
         """Solve (or read) the transitions from each speed to its neighbours on the grid."""
         r = 0.1
+        if speeds:
+            self.source.start()
         for v in speeds:
             for w in (round(v - r, 6), round(v + r, 6)):
                 try:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import sys
+import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
@@ -125,9 +126,10 @@ class WalkStepSource:
         self.store = cache / STEPS_DIR
         self._init = (str(settings.resolved_robot_file()), settings.gait_options(), self.limits,
                       str(self.store), os.getpid())
-        # one worker, started now: its start-up (a spawned interpreter importing CasADi)
-        # takes seconds, which a first speed command would otherwise wait for
-        self._pool = multiprocessing.get_context("spawn").Pool(1, _init_worker, self._init)
+        # one worker, started by the first route or by start(): its start-up (a spawned
+        # interpreter importing CasADi) takes seconds, which that route waits for
+        self._pool = None
+        self._pool_lock = threading.Lock()
         self._threads = ThreadPoolExecutor(2, thread_name_prefix="bipgait-walk")
         self._cycles: dict[float, GaitResult] = {}
         self._abandoned: set = set()
@@ -143,6 +145,12 @@ class WalkStepSource:
 
     def cancel(self, future: Future) -> None:
         self._abandoned.add(id(future))
+
+    def start(self) -> None:
+        """Start the worker process now (a node that will walk: prewarm)."""
+        with self._pool_lock:
+            if self._pool is None:
+                self._pool = multiprocessing.get_context("spawn").Pool(1, _init_worker, self._init)
 
     # ----------------------------------------------------------------- cycles
     def adopt(self, speed: float, result: GaitResult) -> Step:
@@ -169,6 +177,7 @@ class WalkStepSource:
             else:  # a start or stop: the worker solves any slower cycle it falls back on
                 speeds = {max(a, b)}
             cycles = {v: self.cycle_result(v) for v in sorted(speeds)}
+            self.start()
             self._pool.apply_async(_solve_route, (a, b, cycles), callback=lambda r: self._settle(out, r),
                                    error_callback=lambda e: self._settle(out, error=e))
         except BaseException as exc:  # noqa: BLE001 - the engine reports it
@@ -185,4 +194,6 @@ class WalkStepSource:
 
     def close(self) -> None:
         self._threads.shutdown(wait=False, cancel_futures=True)
-        self._pool.terminate()
+        with self._pool_lock:
+            if self._pool is not None:
+                self._pool.terminate()

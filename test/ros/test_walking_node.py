@@ -29,6 +29,7 @@ NAME = "bipgait_walk"
 NS = f"/{NAME}"
 RATE = 200.0
 STOP_TIMEOUT_S = 12.0
+MIN_SPEED = 0.4
 
 
 class Client:
@@ -113,6 +114,8 @@ def walked(request, walk_steps, walk_dirs, ros_env, test_tmp_dir, ros_node):
     proc = conftest.start_node(ros_env, test_tmp_dir, NAME, [
         "-p", f"cache_dir:={walk_dirs[0]}", "-p", f"formulation:={walk_dirs[1].formulation}",
         "-p", f"bag_dir:={bags}", "-p", f"walk_solve_timeout_s:={STOP_TIMEOUT_S}",
+        # prewarm the transitions from 0.4 m/s to its neighbours in range: 0.5 only
+        "-p", "walk_prewarm_speeds:=[0.4]", "-p", f"min_speed:={MIN_SPEED}",
         "-p", f"stream_rate_hz:={RATE}"])
     client = Client()
     out = {"proc": proc, "bags": bags}
@@ -129,7 +132,7 @@ def walked(request, walk_steps, walk_dirs, ros_env, test_tmp_dir, ros_node):
         first = next(t for t, m in client.js if stamp_ns(m.header.stamp) >= start)
         out["first_sample_s"] = first - t_call
         # refusals while walking
-        out["refused"] = {v: client.set_speed(v, 20.0) for v in (math.nan, 3.0, -0.5, 0.05)}
+        out["refused"] = {v: client.set_speed(v, 20.0) for v in (math.nan, 3.0, -0.5, 0.3)}
         from geometry_msgs.msg import Twist
         n_states = len(client.states)
         twist = Twist()
@@ -170,6 +173,7 @@ def ros_steps(walk_steps):
 
 
 def test_set_speed_is_answered_with_the_transition_and_when_it_starts(walked, walk_steps):
+    assert "prewarm transition 0.40 -> 0.50 m/s: ready" in walked["proc"].output()
     r = walked["to_05"]
     assert r.accepted, r.reason
     assert r.speed == pytest.approx(0.5) and r.start_step > 0 and r.start_time > 0
@@ -180,7 +184,7 @@ def test_set_speed_is_answered_with_the_transition_and_when_it_starts(walked, wa
     assert first.duration == pytest.approx(walk_steps[2].step_time)
     assert first.start_time == pytest.approx(r.start_time)
     assert planned[r.start_step + 1].kind == "cycle" and planned[r.start_step + 1].to_speed == 0.5
-    print(f"set_speed 0.4 -> 0.5 (transition cached on disk): answered in {walked['to_05_answer_s']:.2f} s, "
+    print(f"set_speed 0.4 -> 0.5 (transition stored on disk, prewarmed): answered in {walked['to_05_answer_s']:.2f} s, "
           f"first sample of the transition received {walked['first_sample_s']:.2f} s after the call")
 
 
@@ -242,7 +246,7 @@ def test_bad_speeds_and_sideways_cmd_vel_are_refused_with_what_is_valid(walked):
     for v, r in walked["refused"].items():
         assert not r.accepted and r.start_step == -1, (v, r.reason)
         assert ("finite" in r.reason) if math.isnan(v) else ("out of range" in r.reason and
-                                                              "give 0 (stop) or a speed in [0.1, 2.0] m/s" in r.reason)
+                                                              f"give 0 (stop) or a speed in [{MIN_SPEED}, 2.0] m/s" in r.reason)
     events = [m.event for m in walked["states"]]
     assert any("linear.x" in e and "angular.z = 0.3" in e for e in events)
     assert "cmd_vel refused" in walked["proc"].output()
