@@ -75,6 +75,36 @@ def run_request(args: argparse.Namespace) -> int:
     return EXIT_OK if response.success else EXIT_FAILED
 
 
+# --- bipgait speed -----------------------------------------------------------------
+def add_speed_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "speed",
+        help="command a running bipgait node to walk at a speed (0 = stop)",
+        description="Call the node's SetSpeed service once and print its answer: accepted or "
+        "not with the reason, the step and stream time at which the new speed starts, the "
+        "planned steps. It answers when the change is committed to the walk (its steps "
+        "solved or cached). Arguments after --ros-args go to ROS.")
+    p.add_argument("--speed", type=float, required=True, help="walking speed, m/s (0: stop)")
+    p.add_argument("--timeout", type=float, default=600.0,
+                   help="seconds to wait for the service and its answer (default 600)")
+    p.add_argument("--service", default="/bipgait/set_speed",
+                   help="service name (default /bipgait/set_speed)")
+    p.set_defaults(handler=run_speed)
+    return p
+
+
+def run_speed(args: argparse.Namespace) -> int:
+    from bipgait_ros.ros.client import NoAnswer, format_set_speed, set_speed
+
+    try:
+        response = set_speed(args.speed, timeout=args.timeout, service=args.service, args=args.ros_args)
+    except NoAnswer as exc:
+        print(f"bipgait speed: {exc}", file=sys.stderr)
+        return EXIT_NO_ANSWER
+    print(format_set_speed(response))
+    return EXIT_OK if response.accepted else EXIT_FAILED
+
+
 # --- bipgait solve -----------------------------------------------------------------
 def add_model_arguments(p: argparse.ArgumentParser) -> None:
     """--knots-ds, --knots-ss, --robot: what defines the NLP, shared by solve and atlas."""
@@ -827,6 +857,7 @@ SUBCOMMANDS = [
     add_sweep_parser,
     add_walk_parser,
     add_request_parser,
+    add_speed_parser,
     add_replay_parser,
     add_bag_parser,
     add_urdf_parser,

@@ -27,14 +27,9 @@ class NoAnswer(RuntimeError):
     """The service did not appear or did not answer in time."""
 
 
-def request_gait(
-    speed: float,
-    recompute: bool = False,
-    timeout: float = 30.0,
-    service: str = DEFAULT_SERVICE,
-    args: list[str] | None = None,
-):
-    """Call ``service`` once and return its ``GetGait.Response``.
+def call_once(srv_type, service: str, request, timeout: float = 30.0, args: list[str] | None = None,
+              node_name: str = "bipgait_request"):
+    """Call ``service`` (of type ``srv_type``) once with ``request`` and return the response.
 
     ``timeout`` (s) bounds waiting for the service plus its answer. Raises
     :class:`NoAnswer` when it runs out. Initialises and shuts down rclpy itself
@@ -43,16 +38,16 @@ def request_gait(
     own_context = not rclpy.ok()
     if own_context:
         rclpy.init(args=args)
-    node = Node("bipgait_request")
+    node = Node(node_name)
     try:
-        client = node.create_client(GetGait, service, qos_profile=SERVICE_QOS)
+        client = node.create_client(srv_type, service, qos_profile=SERVICE_QOS)
         deadline = time.monotonic() + timeout
         if not client.wait_for_service(timeout_sec=timeout):
             raise NoAnswer(
                 f"service {service} did not appear within {timeout:g} s "
                 "(is bipgait_node running, with the same ROS_DOMAIN_ID and "
                 "ROS_AUTOMATIC_DISCOVERY_RANGE?)")
-        future = client.call_async(GetGait.Request(speed=float(speed), recompute=recompute))
+        future = client.call_async(request)
         rclpy.spin_until_future_complete(
             node, future, timeout_sec=max(0.0, deadline - time.monotonic()))
         if not future.done():
@@ -63,6 +58,38 @@ def request_gait(
         node.destroy_node()
         if own_context:
             rclpy.try_shutdown()
+
+
+def request_gait(
+    speed: float,
+    recompute: bool = False,
+    timeout: float = 30.0,
+    service: str = DEFAULT_SERVICE,
+    args: list[str] | None = None,
+):
+    """Call the GetGait ``service`` once and return its ``GetGait.Response`` (:func:`call_once`)."""
+    return call_once(GetGait, service, GetGait.Request(speed=float(speed), recompute=recompute), timeout, args)
+
+
+def set_speed(speed: float, timeout: float = 600.0, service: str = "/bipgait/set_speed",
+              args: list[str] | None = None):
+    """Call the SetSpeed ``service`` once and return its ``SetSpeed.Response`` (:func:`call_once`)."""
+    from bipgait_interfaces.srv import SetSpeed
+
+    return call_once(SetSpeed, service, SetSpeed.Request(speed=float(speed)), timeout, args, "bipgait_set_speed")
+
+
+def format_set_speed(response) -> str:
+    """A SetSpeed response as ``field: value`` lines, one line per planned step."""
+    lines = [f"accepted: {str(response.accepted).lower()}", f"reason: {response.reason}"]
+    if response.accepted:
+        lines += [f"speed: {response.speed:.6g}", f"start_step: {response.start_step}",
+                  f"start_time: {response.start_time:.6f}",
+                  f"start_stamp: {response.start_stamp.sec}.{response.start_stamp.nanosec:09d}"]
+    for p in response.planned_steps:
+        lines.append(f"planned: step {p.index} {p.kind} {p.from_speed:g} -> {p.to_speed:g} m/s, starts "
+                     f"{p.start_time:.3f} s, lasts {p.duration:.3f} s, {'committed' if p.committed else 'being solved'}")
+    return "\n".join(lines)
 
 
 def format_response(response) -> str:

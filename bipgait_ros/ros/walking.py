@@ -152,12 +152,14 @@ class WalkInterface:
         if given:
             reason = (f"cmd_vel refused: this sagittal walker takes only linear.x (m/s); got "
                       + ", ".join(f"{k} = {v:g}" for k, v in given.items()) + "; send them as 0")
-            self.node.get_logger().warning(reason)
+            self.node.get_logger().warning(reason, throttle_duration_sec=1.0)  # cmd_vel may come at 50 Hz
             self.publish_state(event=reason)
             return
-        future = self.command(msg.linear.x)
-        future.add_done_callback(lambda f: f.exception() is None and not f.result().accepted and
-                                 self.node.get_logger().warning(f"cmd_vel {msg.linear.x}: {f.result().reason}"))
+        self.command(msg.linear.x).add_done_callback(lambda f: self._cmd_vel_answered(msg.linear.x, f))
+
+    def _cmd_vel_answered(self, speed: float, future) -> None:
+        if future.exception() is None and not future.result().accepted:
+            self.node.get_logger().warning(f"cmd_vel {speed}: {future.result().reason}", throttle_duration_sec=1.0)
 
     # ----------------------------------------------------------------- state
     def _on_change(self, event: str) -> None:

@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 
 NAME = "bipgait_walk"
+VENV_BIN = Path(__file__).resolve().parents[2] / ".venv" / "bin"
 NS = f"/{NAME}"
 RATE = 200.0
 STOP_TIMEOUT_S = 12.0
@@ -131,6 +132,11 @@ def walked(request, walk_steps, walk_dirs, ros_env, test_tmp_dir, ros_node):
                  "2 s of the new speed")
         first = next(t for t, m in client.js if stamp_ns(m.header.stamp) >= start)
         out["first_sample_s"] = first - t_call
+        # the command line's SetSpeed call: 0.5 m/s is walked already
+        import subprocess
+        out["cli"] = subprocess.run([str(VENV_BIN / "bipgait"), "speed", "--speed", "0.5", "--service",
+                                     f"{NS}/set_speed", "--timeout", "60"], env=ros_env, stdin=subprocess.DEVNULL,
+                                    capture_output=True, text=True, timeout=120)
         # refusals while walking
         out["refused"] = {v: client.set_speed(v, 20.0) for v in (math.nan, 3.0, -0.5, 0.3)}
         from geometry_msgs.msg import Twist
@@ -305,3 +311,10 @@ def test_bipgait_replay_plays_the_walk_bag_back(walked, venv_bin, ros_env):
     streamed = {stamp_ns(m.header.stamp) for m in walked["js"]}
     assert len(replayed) > 0.9 * len(streamed) and streamed & set(replayed)
     assert np.all(np.diff(replayed) > 0)
+
+
+def test_bipgait_speed_calls_set_speed_from_the_command_line(walked):
+    cli = walked["cli"]
+    assert cli.returncode == 0, cli.stdout + cli.stderr
+    assert "accepted: true" in cli.stdout and "walking at 0.50 m/s already" in cli.stdout
+    assert "planned: step" in cli.stdout and "cycle 0.5 -> 0.5 m/s" in cli.stdout
