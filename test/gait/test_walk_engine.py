@@ -190,3 +190,19 @@ def test_the_sampled_walk_is_continuous_and_equals_the_walk_export(steps):
         np.testing.assert_allclose(getattr(stream, name), getattr(ref, name), atol=1e-9, err_msg=name)
     # a step or phase switch in every batch that has one, and the phase of each row
     assert len(sampler.indices) == 20
+
+
+def test_from_rest_a_route_is_committed_when_solved_at_walk_time_zero(steps):
+    """Nothing streams at rest, so the first route goes in as soon as it is solved. (No
+    start step is solved here, 1138 iterations cold: a cycle stands in for it, which a
+    walk may begin with.)"""
+    cycle_a = steps[0]
+    engine = WalkEngine(Source(), HORIZON)
+    answer = engine.command(SpeedRequest(0.4))
+    assert engine.state() == EngineState.IDLE and not engine.walk.steps
+    engine.source.asked[0][2].set_result(Route(0.0, 0.4, (cycle_a,), cycle_a))
+    response = answer.result(timeout=0)
+    assert response.accepted and (response.start_step, response.start_time) == (0, 0.0)
+    assert engine.state(0.01) == EngineState.WALKING and engine.speed == 0.4
+    engine.advance(2.0)
+    assert engine.duration >= 2.0 + HORIZON and engine.walk.verify()["passed"]
