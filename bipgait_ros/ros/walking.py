@@ -217,8 +217,8 @@ class WalkInterface:
                           self.streamer.rate_hz)
         if sampler is self.sampler:
             self.sampler = None
-            if not self.engine.ended:
-                self._jobs.submit(self.engine.reset, "the walk stream stopped: idle, at rest")
+            if not self.engine.ended:  # now, before a command can begin a new walk
+                self.engine.reset("the walk stream stopped: idle, at rest")
 
     def _record(self, steps, starts, t_last: float, stamp0_ns: int, rate_hz: float) -> str:
         settings = self.node.settings
