@@ -42,8 +42,9 @@ def test_params_file_matches_the_node_defaults():
 
     data = yaml.safe_load((REPO / "config" / "bipgait_node.yaml").read_text())
     params = data["bipgait"]["ros__parameters"]
-    # prewarm_speeds is commented out: an empty list has no type in a ROS params file
-    assert set(params) | {"prewarm_speeds"} == set(ServiceSettings.names())
+    # prewarm_speeds and walk_prewarm_speeds are commented out: an empty list has no type
+    # in a ROS params file
+    assert set(params) | {"prewarm_speeds", "walk_prewarm_speeds"} == set(ServiceSettings.names())
     defaults = ServiceSettings()
     for name, value in params.items():
         assert type(value) is type(getattr(defaults, name)), name
