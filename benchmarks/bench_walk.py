@@ -3,10 +3,11 @@ table, and the packaged steps.
 
 Not a test. Cycles come from the packaged seed table (0-1 iterations each).
 
-``--bench V``: the transition V -> V + 0.1 m/s solved cold (from the mean of its two
-cycles), warm from the neighbouring transition V + 0.1 -> V + 0.2 (its optimum and IPOPT
-multipliers), and served from a step store (read and re-verified, no solve); each
---repeats times, medians reported.
+``--bench V``: the transition V -> V + 0.1 m/s solved cold (from gait A's step), warm
+from the neighbouring transition V + 0.1 -> V + 0.2 (its optimum and IPOPT multipliers,
+warm-start settings), from that optimum as a plain guess, and served from a step store
+(read and re-verified, no solve); each --repeats times (once if it fails), medians
+reported.
 
 ``--feasibility``: for each speed of --speeds, the transitions up and down by
 --deltas, nearest first; in each direction the larger changes are tried only while the
@@ -53,32 +54,52 @@ def _figures(step) -> dict:
 
 
 def bench(speed: float, repeats: int) -> dict:
+    import dataclasses
+
     from bipgait_ros.gait.nlp import BOUNDED_STEP
+    from bipgait_ros.gait.pipeline import GaitFailure
     from bipgait_ros.gait.steps import solve_problem, transition_problem
 
     a, b, c = (round(speed + d, 6) for d in (0.0, 0.1, 0.2))
+
+    def timed(solve) -> list[dict]:
+        """--repeats runs of ``solve`` (one if it fails: the solves are deterministic)."""
+        runs = []
+        for _ in range(repeats):
+            try:
+                step = solve()
+                r = step.solution.report
+                runs.append({"verified": True, "iterations": r.iterations, "solve_s": r.solve_time_s,
+                             "J": step.figures["J"]})
+            except GaitFailure as exc:
+                r = exc.solution.report if exc.solution is not None else None
+                runs.append({"verified": False, "failure": str(exc)[:300],
+                             "iterations": r.iterations if r else None, "solve_s": r.solve_time_s if r else None})
+                break
+        times = [x["solve_s"] for x in runs if x["verified"]]
+        return {"median_solve_s": statistics.median(times) if times else None, "runs": runs}
+
     with tempfile.TemporaryDirectory() as store:
         planner = _planner(store)
         problem = transition_problem(planner.solvers, planner.cycle(a), planner.cycle(b))
         source = solve_problem(transition_problem(planner.solvers, planner.cycle(b), planner.cycle(c)))
-        cold = [solve_problem(problem) for _ in range(repeats)]
-        warm = [solve_problem(problem, source.solution) for _ in range(repeats)]
-        planner.store.save(planner.store_key("transition", a, b), cold[0].solution)
+        neighbour = dataclasses.replace(problem, w0=source.solution.z[: problem.nlp.n_w], fallbacks=[],
+                                        origin=f"the {b} -> {c} m/s transition's optimum (no multipliers)")
+        out = {"transition": [a, b], "warm_from": [b, c],
+               "cold (gait A's step)": timed(lambda: solve_problem(problem)),
+               "warm (neighbour's optimum and multipliers, IPOPT warm-start settings)":
+                   timed(lambda: solve_problem(problem, source.solution)),
+               "neighbour's optimum as the guess (cold settings)": timed(lambda: solve_problem(neighbour))}
+        planner.store.save(planner.store_key("transition", a, b), solve_problem(problem).solution)
         served = []
         for _ in range(repeats):
             started = time.perf_counter()
             step, _ = planner._stored("transition", problem, a, b)
             served.append(time.perf_counter() - started)
         assert step is not None and step.verification["passed"]
-
-    def summary(steps):
-        times = [s.solution.report.solve_time_s for s in steps]
-        return {"median_solve_s": statistics.median(times), "solve_s": times,
-                "iterations": [s.solution.report.iterations for s in steps], "J": steps[0].figures["J"]}
-
-    return {"transition": [a, b], "warm_from": [b, c], "cold": summary(cold), "warm": summary(warm),
-            "stored": {"median_s": statistics.median(served), "s": served},
-            "setup_s": planner.solvers.get(BOUNDED_STEP).setup_time_s}
+    out["stored (read and re-verified)"] = {"median_s": statistics.median(served), "s": served}
+    out["setup_s"] = planner.solvers.get(BOUNDED_STEP).setup_time_s
+    return out
 
 
 def _transition(planner, a: float, b: float, max_iterations: int):
