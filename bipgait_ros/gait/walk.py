@@ -7,12 +7,14 @@ verification tolerances of ``verify.TOLERANCES``) and never changes a step alrea
 the walk, so what has been streamed stays valid.
 
 :class:`WalkPlanner` turns speed commands into steps. Cycles come from a cache of
-verified cycles (warm-started from the nearest speed solved); transitions are solved
-between cycle speeds on a grid (``speed_resolution``), from the mean of their two cycles,
-and cached under (kind, from speed, to speed, model hash, options). Where one transition cannot bridge A and B (it fails, or the
-change exceeds ``max_speed_change``) the planner chains transitions through intermediate
-grid speeds; a start (from rest) or stop (to rest) is made at the nearest speed from which
-it is feasible, reached by transitions.
+verified cycles (from the packaged seed table, else warm from the nearest speed solved);
+transitions, starts and stops between cycle speeds on a grid (``speed_resolution``) come
+from memory, a step store (``step_cache.py``: the user's and the packaged steps) or a
+solve, and are cached under (kind, from speed, to speed, model hash, options). Where one
+transition cannot bridge A and B (it fails, or the change exceeds ``max_speed_change``)
+the planner chains transitions through intermediate grid speeds (steps at hand first); a
+start (from rest) or stop (to rest) is made at the fastest speed from which it is at hand
+or feasible, reached by transitions.
 """
 from __future__ import annotations
 
@@ -239,9 +241,9 @@ class WalkPlanner:
             return step
         if warm is None and kind != "transition":
             # Start and stop steps warm-start from the step of the same kind nearest in
-            # speeds (their guesses are poor). Transitions do not: from the mean of their
-            # two cycles 0.4 -> 0.5 m/s took 78 iterations, warm from the 0.5 -> 0.6
-            # optimum and its multipliers 251 (docs/WALKING.md).
+            # speeds (their guesses are poor). Transitions do not: from gait A's step
+            # 0.4 -> 0.5 m/s takes 81 iterations, warm from the 0.5 -> 0.6 optimum and its
+            # multipliers it found none in 400 (docs/WALKING.md).
             same = [s for k, s in self.transitions.items() if k[0] == kind]
             near = min(same, key=lambda s: abs(s.from_speed - a) + abs(s.to_speed - b)) if same else None
             warm = near.solution if near is not None else None
