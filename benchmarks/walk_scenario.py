@@ -118,7 +118,9 @@ def main() -> int:
             commands.append(row)
             print(json.dumps(row), flush=True)
         call(Trigger, "/bipgait/stop_stream", Trigger.Request())
-        deadline = time.monotonic() + 120
+        # the node writes the whole walk as one bag: for a 50-minute walk (6496 steps)
+        # that took more than 4 minutes and 1 GB here
+        deadline = time.monotonic() + 1800
         while not list((work / "bags").glob("walk_*")) and time.monotonic() < deadline:
             time.sleep(0.2)
         time.sleep(1.0)
@@ -127,7 +129,7 @@ def main() -> int:
         node.destroy_node()
         rclpy.try_shutdown()
         node_proc.send_signal(signal.SIGINT)
-        node_proc.wait(timeout=120)
+        node_proc.wait(timeout=1800)  # it finishes writing the walk's bag first
 
     msgs = [m for _, m in js]
     stamps = np.array([stamp_ns(m.header.stamp) for m in msgs])
