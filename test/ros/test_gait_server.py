@@ -313,7 +313,8 @@ def test_action_feedback_and_prompt_cancel(gait_04, ros_node, call_get_gait, bip
         assert res.result().result.success and res.result().result.from_cache
 
         feedback = []
-        fut = client.send_goal_async(ComputeGait.Goal(speed=1.1, recompute=True),
+        # a speed outside the seed table (0.2-1.6 m/s): a solve long enough to watch and cancel
+        fut = client.send_goal_async(ComputeGait.Goal(speed=1.8, recompute=True),
                                      feedback_callback=lambda f: feedback.append(
                                          (time.monotonic(), f.feedback)))
         rclpy.spin_until_future_complete(ros_node, fut, timeout_sec=20)
@@ -340,7 +341,7 @@ def test_action_feedback_and_prompt_cancel(gait_04, ros_node, call_get_gait, bip
     assert bipgait_node.popen.poll() is None
     t0 = time.monotonic()
     assert call_get_gait(0.4).from_cache and time.monotonic() - t0 < 2.0
-    assert "solved 1.1 m/s" not in bipgait_node.output()
+    assert "solved 1.8 m/s" not in bipgait_node.output()
 
 
 def _wait_for_service(ros_node, proc, name, timeout=60.0):
