@@ -6,13 +6,14 @@ from __future__ import annotations
 import io
 import os
 import pty
+import re
 import subprocess
 import sys
 
 from bipgait_ros.gait.solve import Progress
 from bipgait_ros.progress import TerminalProgress
 
-SOLVE = [sys.executable, "-m", "bipgait_ros.cli", "solve", "--speed", "1.3", "--max-iter", "3"]
+SOLVE = [sys.executable, "-m", "bipgait_ros.cli", "solve", "--speed", "1.3", "--max-iter", "30"]
 
 
 def run_on_pty(cmd, timeout=300) -> tuple[int, str]:
@@ -36,10 +37,11 @@ def run_on_pty(cmd, timeout=300) -> tuple[int, str]:
 
 def test_solve_shows_progress_on_a_terminal(tmp_path):
     code, shown = run_on_pty(SOLVE + ["--out", str(tmp_path / "tty")])
-    assert code == 5, shown           # 3 iterations: no optimum, a solver failure
+    assert code == 5, shown           # 30 iterations: no optimum yet, a solver failure
     assert "IPOPT at 1.3 m/s" in shown
-    for k in (1, 2, 3):
-        assert f"iteration {k:4d}  J " in shown
+    # the status line is redrawn at most every REDRAW_S (0.1 s): some iterations, in order
+    shown_iterations = [int(k) for k in re.findall(r"iteration +(\d+)  J ", shown)]
+    assert shown_iterations and shown_iterations == sorted(shown_iterations), shown
     assert "violation" in shown and "elapsed" in shown and "\r\x1b[K" in shown
     # through pipes: test_solve.py's solves (test_solves_print_no_progress_through_pipes)
 
