@@ -247,12 +247,12 @@ def test_walk_exports_one_continuous_ros_stream_and_bag(solved, tmp_path):
         jumps = np.abs(np.diff(values, axis=0)).max(axis=0)  # what the derivatives allow over one sample
         assert np.all(jumps <= 1.05 * np.abs(rates).max(axis=0) * dt.max() + 1e-6)
     # efforts are continuous across a junction: its change is no larger than the changes
-    # just before and after it allow (the torques' slopes may differ on either side; a
-    # jump would be many times either, the steps' heel strikes change them fastest)
+    # within 5 samples either side allow (the torques' slopes may differ on either side and
+    # peak at the junction, which opens a double support; a jump would be many times them)
     effort_steps = np.abs(np.diff(period.effort, axis=0))
     for j in np.cumsum([len(s.t) - 1 for s in walk.steps])[:-1]:  # the junction sample (kept once)
-        neighbours = np.maximum(effort_steps[j - 1], effort_steps[j + 1])
-        assert np.all(effort_steps[j] <= 1.5 * neighbours + 0.5), j
+        neighbours = np.maximum(effort_steps[j - 5:j].max(axis=0), effort_steps[j + 1:j + 6].max(axis=0))
+        assert np.all(effort_steps[j] <= 1.5 * neighbours + 0.5), (j, effort_steps[j], neighbours)
     # the right leg is the stance leg in even steps, the left in odd ones
     mid = [np.searchsorted(period.t, t0 + 0.5 * s.step_time) for t0, s in zip(walk.start_times, walk.steps)]
     assert [bool(period.r_contact[i]) for i in mid] == [True, False, True, False]
