@@ -52,6 +52,23 @@ def call(node, client, request, timeout=600.0):
     return future.result()
 
 
+def stamp_ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def call_spun(node, srv_type, name, request, timeout: float, poll_s: float = 0.005):
+    """One service call on ``node`` while another thread spins it; fails on timeout."""
+    client = node.create_client(srv_type, name)
+    assert client.wait_for_service(timeout_sec=60.0), f"{name} did not appear"
+    future = client.call_async(request)
+    end = time.monotonic() + timeout
+    while not future.done():
+        assert time.monotonic() < end, f"{name}: no answer within {timeout} s"
+        time.sleep(poll_s)
+    node.destroy_client(client)
+    return future.result()
+
+
 def set_param(node, name, value):
     import rclpy
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue

@@ -31,11 +31,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault("ROS_DOMAIN_ID", "161")
-from bench_node import REPO, VENV_BIN  # noqa: E402 - importing it confines DDS to loopback
-
-
-def stamp_ns(stamp) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
+from bench_node import REPO, VENV_BIN, call_spun, stamp_ns  # noqa: E402 - importing it confines DDS to loopback
 
 
 def main() -> int:
@@ -77,15 +73,7 @@ def main() -> int:
     threading.Thread(target=executor.spin, daemon=True).start()
 
     def call(srv_type, name, request, timeout=1800.0):
-        client = node.create_client(srv_type, name)
-        assert client.wait_for_service(timeout_sec=60.0), f"{name} did not appear"
-        future = client.call_async(request)
-        end = time.monotonic() + timeout
-        while not future.done():
-            assert time.monotonic() < end, f"{name}: no answer within {timeout} s"
-            time.sleep(0.005)
-        node.destroy_client(client)
-        return future.result()
+        return call_spun(node, srv_type, name, request, timeout, 0.005)
 
     runs = []
     load = [os.getloadavg()[0]]
