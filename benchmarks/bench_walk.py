@@ -16,7 +16,10 @@ from its cycles' steps (WalkPlanner's guesses), stopped after --max-iterations. 
 
 ``--steps start:0.4,stop:0.4 --store DIR``: solve and store start and stop steps
 (``--store bipgait_ros/data/steps`` makes the packaged ones); ``start:0.2:1.6:0.1`` or
-``stop:0.2/0.4`` for several speeds (failures are recorded, not raised).
+``stop:0.2/0.4`` for several speeds (failures are recorded, not raised). Each starts from
+the optimum of the same step in ``--guesses DIR...`` (default: the packaged steps) when
+the cycles have changed: the start into the polished table's 0.4 m/s cycle was found only
+that way (from the previous start's optimum; its own guess was infeasible).
 
     .venv/bin/python benchmarks/bench_walk.py --bench 0.4 --repeats 5 --out benchmarks/results/walk_bench.json
     .venv/bin/python benchmarks/bench_walk.py --feasibility --speeds 0.2:1.6:0.1 --deltas 0.1,0.2,0.3,0.4,0.6
@@ -36,13 +39,15 @@ import time
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
-def _planner(store_dir=None):
+def _planner(store_dir=None, guesses=()):
+    """A planner whose store writes ``store_dir`` and also reads ``guesses`` (directories
+    of steps whose optima start the solves of the same kind of step between other cycles)."""
     from bipgait_ros.gait.step_cache import StepStore
     from bipgait_ros.gait.steps import StepSolvers
     from bipgait_ros.gait.walk import WalkPlanner
     from bipgait_ros.model.robot import load_robot
 
-    return WalkPlanner(StepSolvers(load_robot()), store=StepStore(store_dir, packaged=()),
+    return WalkPlanner(StepSolvers(load_robot()), store=StepStore(store_dir, packaged=tuple(guesses)),
                        log=lambda m: print(m, flush=True))
 
 
@@ -151,11 +156,13 @@ def feasibility(speeds, deltas, store_dir=None, max_iterations: int = 600) -> li
     return rows
 
 
-def store_steps(spec: str, store_dir) -> list[dict]:
-    """Solve start:V and stop:V steps (V a list or a range) into the store; failures are recorded."""
+def store_steps(spec: str, store_dir, guesses) -> list[dict]:
+    """Solve start:V and stop:V steps (V a list or a range) into the store, each from the
+    optimum of the same step in ``guesses`` if there is one (a step already there for the
+    same cycles is served, not solved); failures are recorded."""
     from bipgait_ros.gait.pipeline import GaitFailure
 
-    planner = _planner(store_dir)
+    planner = _planner(store_dir, guesses)
     out = []
     for item in spec.split(","):
         kind, speeds = item.split(":", 1)
@@ -188,6 +195,8 @@ def main() -> None:
                    help="feasibility: a solve still running after this many iterations counts as failed")
     p.add_argument("--steps", help="start and stop steps to solve and store, e.g. start:0.4,stop:0.4")
     p.add_argument("--store", help="step store directory (written)")
+    p.add_argument("--guesses", nargs="*", metavar="DIR",
+                   help="--steps: step directories whose optima start the solves (default: the packaged steps)")
     p.add_argument("--out", help="JSON file for the results")
     args = p.parse_args()
     out = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -198,7 +207,10 @@ def main() -> None:
         out["feasibility"] = feasibility(_speeds(args.speeds), [float(d) for d in args.deltas.split(",")], args.store,
                                          args.max_iterations)
     if args.steps:
-        out["steps"] = store_steps(args.steps, args.store)
+        from bipgait_ros.gait.step_cache import packaged_step_dir
+
+        guesses = [packaged_step_dir()] if args.guesses is None else args.guesses
+        out["steps"] = store_steps(args.steps, args.store, guesses)
     out["load_after"] = os.getloadavg()
     text = json.dumps(out, indent=2)
     print(text)

@@ -240,21 +240,25 @@ class WalkPlanner:
             self.transitions[key] = step
             return step
         if warm is None and kind != "transition":
-            # Start and stop steps warm-start from the step of the same kind nearest in
-            # speeds (their guesses are poor). Transitions do not: from gait A's step
+            # Start and stop steps also start from the step of the same kind nearest in
+            # speeds (their own guesses are poor). Transitions do not: from gait A's step
             # 0.4 -> 0.5 m/s takes 81 iterations, warm from the 0.5 -> 0.6 optimum and its
             # multipliers it found none in 400 (docs/WALKING.md).
             same = [s for k, s in self.transitions.items() if k[0] == kind]
             near = min(same, key=lambda s: abs(s.from_speed - a) + abs(s.to_speed - b)) if same else None
             warm = near.solution if near is not None else None
-        self.log(f"{problem.label}" + (" (warm)" if warm is not None else ""))
+        if warm is not None:
+            # Another step's optimum is the first guess, without its multipliers (into the
+            # polished table's 0.4 m/s cycle the start took 112 iterations from the previous
+            # start's optimum, 200 with its multipliers, and was infeasible from its own
+            # guess after 514); the problem's own guesses follow if it fails.
+            problem.fallbacks.insert(0, (problem.w0, problem.origin))
+            problem.w0 = np.clip(warm.z[: problem.nlp.n_w], problem.nlp.lbz[: problem.nlp.n_w],
+                                 problem.nlp.ubz[: problem.nlp.n_w])
+            problem.origin = f"the optimum of {warm.notes.get('label') or warm.notes.get('stored', 'a stored step')}"
+        self.log(f"{problem.label} (from {problem.origin})")
         try:
-            try:
-                step = solve_problem(problem, warm)
-            except GaitFailure:
-                if warm is None:
-                    raise
-                step = solve_problem(problem)  # a neighbour's optimum is only a convenience
+            step = solve_problem(problem)
         except GaitFailure as exc:
             self.failed[key] = str(exc)
             raise

@@ -133,11 +133,12 @@ def root_conftest(config):
 
 def assert_one_stream_at(clients, name: str, rate_hz: float, seconds: float = 3.0):
     """~/joint_states of node ``name`` is one stream at ``rate_hz``: its stamps strictly
-    increase on a grid of 1 / rate (published rate within 10 %: a skipped late sample
-    leaves a gap), and messages arrive at between half and 1.5 times that rate (a second,
-    interleaved stream doubles it; the wall-clock rate over a few seconds is looser than
-    the stamps': 222 Hz and 127 Hz were received from one 200 Hz stream on a machine
-    delivering in bursts). Returns the stamps, ns."""
+    increase (a second, interleaved stream breaks that) on a grid of 1 / rate, mostly one
+    period apart (a sample more than 0.1 s late is skipped and leaves a gap). The stamps
+    are the publication deadlines (a sample is published at most 0.1 s after its own), so
+    they give the node's rate; the arrival times in this process do not: a test process
+    busy with 100 client endpoints took 38 messages a second from a 200 Hz stream whose
+    stamps were consecutive. Returns the stamps, ns."""
     import numpy as np
     import pytest
     from sensor_msgs.msg import JointState
@@ -150,7 +151,4 @@ def assert_one_stream_at(clients, name: str, rate_hz: float, seconds: float = 3.
     ticks = np.diff(stamps) * 1e-9 * rate_hz  # in stream periods: 1, or k after k-1 skipped
     assert np.all(np.abs(ticks - np.round(ticks)) < 0.01), "stamps off the 1 / rate grid"
     assert np.median(ticks) == pytest.approx(1.0, abs=0.01), f"stamps {np.median(ticks):.2f} periods apart"
-    arrivals = np.array([t for t, _ in got])[len(got) // 4:]
-    received = (len(arrivals) - 1) / (arrivals[-1] - arrivals[0])
-    assert 0.5 * rate_hz < received < 1.5 * rate_hz, f"{received:.0f} Hz received at {rate_hz:g} Hz"
     return stamps

@@ -7,6 +7,7 @@ what is under test is the node's side (its DDS queue, executor and service)."""
 from __future__ import annotations
 
 import math
+import time
 
 from faultlib import SEED_SPEEDS, assert_one_stream_at, wait_all, wait_for_log
 
@@ -18,6 +19,27 @@ def send(client, speeds):
     from bipgait_interfaces.srv import GetGait
 
     return [client.call_async(GetGait.Request(speed=float(v))) for v in speeds]
+
+
+def handshake(clients_, timeout: float = 60.0) -> None:
+    """Wait until the node answers each client (a refused speed, resent every second).
+    wait_for_service sees only the node's request reader; Fast DDS drops a response to a
+    client whose response reader the node has not yet discovered (rmw_fastrtps waits 100
+    ms for it), and 100 new endpoints in one burst took longer than that: without this,
+    some of the 250 answers the node logged never arrived."""
+    from bipgait_interfaces.srv import GetGait
+
+    deadline = time.monotonic() + timeout
+    for client in clients_:
+        while not wait_any(client.call_async(GetGait.Request(speed=-1.0)), 1.0):
+            assert time.monotonic() < deadline, "a client was never answered"
+
+
+def wait_any(future, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while not future.done() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return future.done()
 
 
 def test_a_burst_from_one_client_is_answered_in_full(fault_node, clients):
@@ -51,6 +73,7 @@ def test_fifty_clients_five_requests_each(fault_node, clients):
     new = [0.6, 0.7, 0.3]
     plan, futures = [], []
     cl = [clients.client(GetGait, "/bipgait_fifty/get_gait") for _ in range(50)]
+    handshake(cl)
     for i, client in enumerate(cl):
         speeds = [SEED_SPEEDS[i % 3], new[i % 3], INVALID[i % len(INVALID)],
                   SEED_SPEEDS[(i + 1) % 3], new[(i + 1) % 3]]

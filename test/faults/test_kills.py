@@ -150,9 +150,10 @@ def test_sigkill_mid_cache_write_then_restart(fault_dirs, fault_node, clients, r
 
 
 def test_sigkill_of_a_solver_worker(fault_node, clients, tmp_path):
-    """Killed while IPOPT iterates (a cold solve: an empty cache; the ComputeGait
-    feedback says when it is solving): the goal fails with the reason, a new solver
-    process takes the next request."""
+    """Killed while IPOPT iterates (1.8 m/s: outside the seed table, a cold solve of
+    minutes; the ComputeGait feedback reports its iterations; "solving" alone is sent when
+    the task is queued, possibly before the worker is ready): the goal fails with the
+    reason, a new solver process takes the next request."""
     from rclpy.action import ActionClient
 
     from bipgait_interfaces.action import ComputeGait
@@ -162,13 +163,13 @@ def test_sigkill_of_a_solver_worker(fault_node, clients, tmp_path):
     action = ActionClient(clients.node, ComputeGait, "/bipgait_kill_worker/compute_gait")
     try:
         assert action.wait_for_server(timeout_sec=30)
-        stages = []
+        iterations = []
         (handle,) = wait_all([action.send_goal_async(
-            ComputeGait.Goal(speed=0.57), feedback_callback=lambda f: stages.append(
-                f.feedback.stage))], 30.0)
+            ComputeGait.Goal(speed=1.8), feedback_callback=lambda f: iterations.append(
+                f.feedback.iteration) if f.feedback.stage == "solving" else None)], 30.0)
         deadline = time.monotonic() + 300
-        while "solving" not in stages:
-            assert time.monotonic() < deadline, stages
+        while not any(i >= 1 for i in iterations):
+            assert time.monotonic() < deadline, iterations
             time.sleep(0.02)
         (worker,) = solver_workers(proc.pid)
         os.kill(worker, signal.SIGKILL)

@@ -1,9 +1,9 @@
 """Walks (issue 10): transition steps between cycles, junction continuity, refusals, the
-step store and the packaged stop step.
+step store and the packaged start and stop steps.
 
 One module fixture takes the cycles at 0.4 and 0.5 m/s from the seed table and solves
 the transition between them (a few tens of seconds); the tests read those results. The
-stop step is the packaged one (bipgait_ros/data/steps), re-verified.
+start and stop steps are the packaged ones (bipgait_ros/data/steps), re-verified.
 """
 import dataclasses
 import math
@@ -144,29 +144,30 @@ def test_step_store_serves_a_stored_step_only_for_the_same_boundary_states(solve
 
 @pytest.fixture(scope="module")
 def stored_walk(solved):
-    """Two 0.4 m/s cycles and the stop to rest, the stop from the packaged steps
-    (re-verified, no solve). No start step ships: from rest into the polished seed
-    table's 0.4 m/s cycle (J 1146) IPOPT found the start infeasible (514 iterations,
-    docs/WALKING.md); the packaged start was made for the previous table's cycle."""
+    """Start into 0.4 m/s, two 0.4 m/s cycles and the stop, the start and stop from the
+    packaged steps (re-verified, no solve)."""
     solvers, a, _, _ = solved
     planner = WalkPlanner(solvers)
     planner.cycles[0.4] = a
+    start, stop = planner.start(0.4), planner.stop(0.4)
     walk = Walk()
-    walk.extend([planner.cycle_step(0.4), planner.cycle_step(0.4), planner.stop(0.4)])
+    walk.extend([start, planner.cycle_step(0.4), planner.cycle_step(0.4), stop])
     return walk
 
 
-def test_packaged_stop_step_is_served_without_a_solve(stored_walk):
-    step = stored_walk.steps[-1]
-    assert step.solution.notes["stored"].startswith(str(packaged_step_dir())), step.kind
-    assert step.verification["passed"], step.verification["failures"]
+def test_packaged_start_and_stop_steps_are_served_without_a_solve(stored_walk):
+    packaged = str(packaged_step_dir())
+    for step in (stored_walk.steps[0], stored_walk.steps[-1]):
+        assert step.solution.notes["stored"].startswith(packaged), step.kind
+        assert step.verification["passed"], step.verification["failures"]
 
 
-def test_a_walk_to_rest_is_continuous_and_obeys_the_equations_of_motion(stored_walk, solved):
+def test_a_walk_from_rest_to_rest_is_continuous_and_obeys_the_equations_of_motion(stored_walk, solved):
     check = stored_walk.verify()
     assert check["passed"], check["failures"]
     rest = solved[0].rest()
-    stop = stored_walk.steps[-1]
+    start, stop = stored_walk.steps[0], stored_walk.steps[-1]
+    assert np.abs(start.q[0] - rest.q).max() < 1e-9 and np.abs(start.dq[0]).max() < 1e-12
     # the stop ends in the rest stance, in the frame of its final double support (legs swapped)
     assert np.abs(stop.exit.q - rest.q).max() < 1e-6 and np.abs(stop.exit.dq).max() < 1e-6
     assert np.abs(stop.ddq[-1]).max() < 1e-3
@@ -335,6 +336,7 @@ def test_packaged_steps_belong_to_this_robot_file_and_the_default_options():
 
     digest = step_key("start", 0.0, 0.4, load_robot().source_sha256, GaitOptions()).digest
     names = sorted(p.name for p in packaged_step_dir().glob("step_*.npz"))
+    assert "step_start_v0000_v0400mmps_" + digest + ".npz" in names
     assert "step_stop_v0400_v0000mmps_" + digest + ".npz" in names
     assert all(name.endswith(f"_{digest}.npz") for name in names), names
 
