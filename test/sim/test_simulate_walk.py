@@ -1,8 +1,8 @@
 """A walk tracked in MuJoCo: the library path (check_walk) and `bipgait simulate --walk`.
 
-The walk here is four cycle steps of the 0.4 m/s gait: a valid walk (each cycle step
-ends in the next one's start state) that costs no solve beyond the gait's own. Walks
-from rest need start and stop steps, minutes to solve cold; not run here.
+The library path is checked on four cycle steps of the 0.4 m/s gait (a valid walk: each
+cycle step ends in the next one's start state) against the looped gait; the command line
+on a walk from rest to rest made of the packaged start and stop steps (no solve).
 """
 from __future__ import annotations
 
@@ -59,28 +59,22 @@ def test_a_walk_is_simulated_once(cycle_walk):
         check_walk(cycle_walk, SimSettings(periods=2))
 
 
-def test_simulate_walk_writes_its_outputs(cycle_walk, tmp_path, monkeypatch, capsys):
-    """The command line's thin layer: the plan goes to the planner (here answered with the
-    cheap walk instead of a start and a stop step), the walk is simulated to its end."""
-    import bipgait_ros.gait.walk as walk_module
-
-    seen = {}
-
-    def plan_walk(planner, plan):
-        seen["plan"], seen["planner"] = plan, planner
-        return cycle_walk
-    monkeypatch.setattr(walk_module, "plan_walk", plan_walk)
+def test_simulate_walk_from_rest_to_rest(tmp_path, capsys):
+    """`bipgait simulate --walk` on a real plan: from rest into 0.4 m/s and back to rest
+    (the packaged start and stop steps, re-verified: no solve), tracked to its end."""
     out = tmp_path / "walk"
-    code = main(["simulate", "--walk", "0:0.4,4:0", "--out", str(out), "--no-animation"])
+    code = main(["simulate", "--walk", "0:0.4,2:0", "--out", str(out), "--no-animation"])
     assert code == 0, capsys.readouterr().err
-    assert seen["plan"] == [(0, 0.4), (4, 0.0)]
-    assert isinstance(seen["planner"], walk_module.WalkPlanner)
     assert "walked it to the end" in capsys.readouterr().out
     doc = json.loads((out / "sim.json").read_text())
-    assert doc["plan"] == [{"step": 0, "speed": 0.4}, {"step": 4, "speed": 0.0}]
+    assert doc["plan"] == [{"step": 0, "speed": 0.4}, {"step": 2, "speed": 0.0}]
     assert doc["settings"]["periods"] == 1
-    assert [g["kind"] for g in doc["gait"]] == ["cycle"] * 4
-    assert len(doc["result"]["steps"]) == 4 and doc["result"]["fell"] is False
+    kinds = [g["kind"] for g in doc["gait"]]
+    assert kinds[0] == "start" and kinds[-1] == "stop" and set(kinds[1:-1]) == {"cycle"}, kinds
+    result = doc["result"]
+    assert result["fell"] is False
+    assert len(result["steps"]) == len(kinds) and all(s["completed"] for s in result["steps"])
+    assert doc["inverse_dynamics"]["max_abs_torque_error_Nm"] < 1e-6
     for name in ("joints.png", "ground_forces.png"):
         assert (out / name).stat().st_size > 10_000
 
