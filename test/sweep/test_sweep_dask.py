@@ -1,10 +1,12 @@
 """bipgait sweep on a LocalCluster of two workers (issue 15): a 2 x 2 x 3 study, a worker
 killed mid-sweep, a restart that solves nothing, and the node's seed table from it.
 
-Lean on purpose: 4 + 6 knots (a cold solve ~5 s, a warm one ~0.5 s here) and varied
-fields (knee torque limit, friction) that enter the NLP's bounds only, so the four
-variants share one compiled set of derivative blocks; a mass or length would compile
-its own (15-50 s each; docs/SWEEP.md).
+Lean on purpose: the paper's formulation with 4 + 6 knots (a cold solve ~5 s, a warm one
+~0.5 s here; with the gait-quality defaults cold solves at 0.9-1.1 m/s made this module's
+fixture take 752 s at load 5-7) and varied fields (knee torque limit, friction) that enter
+the NLP's bounds only, so the four variants share one compiled set of derivative blocks;
+a mass or length would compile its own (15-50 s each; docs/SWEEP.md). The sweep's
+machinery is under test here, not the gaits' quality.
 """
 import json
 import os
@@ -20,7 +22,7 @@ from bipgait_ros.resources import packaged_robot_file
 from bipgait_ros.studies import store
 from bipgait_ros.studies.sweep import dask_client, plan_study, run_study
 
-OPTIONS = GaitOptions(knots_ds=4, knots_ss=6)
+OPTIONS = GaitOptions.paper(knots_ds=4, knots_ss=6)
 VARY = ["limits.torque.knee=150,400", "ground.friction=0.5,0.7"]
 SPEEDS = "0.9,1.0,1.1"
 
@@ -154,7 +156,7 @@ def test_the_seed_table_is_the_matching_variants_verified_gaits(killed_sweep, tm
             pass
 
     settings = ServiceSettings(robot_file=str(robot_file), cache_dir=str(tmp_path / "cache"),
-                               bag_dir=str(tmp_path / "bags"), knots_ds=4, knots_ss=6,
+                               bag_dir=str(tmp_path / "bags"), knots_ds=4, knots_ss=6, formulation="paper",
                                seed_dir=str(study.out), stream_on_success=False)
     service = GaitService(settings, pool=NoSolves())
     try:
