@@ -7,6 +7,8 @@ from pathlib import Path
 
 SEED_SPEEDS = (0.4, 0.5, 0.45)
 SOLVE_TIMEOUT = 300.0
+_LIVE: list["Clients"] = []
+"""The Clients of this process, whose state a wait that timed out reports."""
 
 
 class Clients:
@@ -21,12 +23,24 @@ class Clients:
         self.executor = MultiThreadedExecutor(num_threads=4)
         self.executor.add_node(self.node)
         self._running = True
+        self.errors: list[str] = []
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
+        _LIVE.append(self)
 
     def _spin(self):
+        # An exception out of spin_once (a callback's, or an entity destroyed while the
+        # executor waits on it) would end this thread, and with it every later answer.
         while self._running:
-            self.executor.spin_once(timeout_sec=0.05)
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception as exc:  # noqa: BLE001 - recorded, reported by wait_all
+                self.errors.append(repr(exc))
+
+    def state(self) -> str:
+        """The spinning thread's state, for failure messages."""
+        return (f"client executor thread {'alive' if self._thread.is_alive() else 'DEAD'}, "
+                f"{len(self.errors)} exceptions in it" + (f" (last: {self.errors[-1]})" if self.errors else ""))
 
     def client(self, srv_type, name: str, timeout: float = 30.0):
         from bipgait_ros.ros.client import SERVICE_QOS
@@ -69,6 +83,7 @@ class Clients:
         return list(got)
 
     def close(self):
+        _LIVE.remove(self)
         self._running = False
         self._thread.join(timeout=5)
         self.executor.shutdown(timeout_sec=2)
@@ -82,7 +97,8 @@ def wait_all(futures, timeout: float):
     while time.monotonic() < deadline and not all(f.done() for f in futures):
         time.sleep(0.02)
     missing = sum(not f.done() for f in futures)
-    assert missing == 0, f"{missing} of {len(futures)} requests not answered within {timeout:g} s"
+    assert missing == 0, (f"{missing} of {len(futures)} requests not answered within {timeout:g} s; "
+                          + "; ".join(c.state() for c in _LIVE))
     return [f.result() for f in futures]
 
 
