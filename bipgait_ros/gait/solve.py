@@ -27,6 +27,44 @@ WARM_MAX_ITER = 400
 
 
 @dataclass(frozen=True)
+class WarmSettings:
+    """How IPOPT starts from an earlier optimum (docs/SOLVER.md, "Robust warm starts").
+
+    Solver policy, not part of the problem: kept out of :class:`GaitOptions` (whose hash
+    keys the cache, the seed table and the packaged steps).
+    """
+
+    name: str
+    multipliers: bool = True
+    """Start at the optimum's primal-dual point (``warm_start_init_point``); False: the
+    optimum is a plain primal guess under the cold settings (bound_push 1e-2, mu from 0.1)."""
+    push: float = 1e-9
+    """warm_start_bound_push, _slack_bound_push and _mult_bound_push (the _frac's stay 1e-3)."""
+    mu_init: float | None = None
+    target_mu: float | None = None
+    """warm_start_target_mu: complementarity pairs re-centred to this product (IPOPT,
+    experimental)."""
+    mu_strategy: str = "adaptive"
+
+    def ipopt_options(self) -> dict:
+        if not self.multipliers:
+            return {}
+        out = {"warm_start_init_point": "yes", "warm_start_bound_push": self.push,
+               "warm_start_slack_bound_push": self.push, "warm_start_mult_bound_push": self.push,
+               "mu_strategy": self.mu_strategy}
+        if self.mu_init is not None:
+            out["mu_init"] = self.mu_init
+        if self.target_mu is not None:
+            out["warm_start_target_mu"] = self.target_mu
+        return out
+
+
+WARM_PRIMAL_DUAL = WarmSettings("primal-dual, pushes 1e-9")
+"""The warm start of every earlier session: the optimum's primal-dual point barely pushed
+into the interior, the adaptive barrier from there."""
+
+
+@dataclass(frozen=True)
 class Progress:
     """What a running solve reports once per IPOPT iteration."""
 
@@ -97,12 +135,13 @@ class _IterationCallback(ca.Callback):
         self.cost_scale = nlp.cost_scale
         self.on_progress: Callable[[Progress], None] | None = None
         self.cancel: threading.Event | None = None
+        self.budget: int | None = None
         self.iteration = 0
         self.started = time.perf_counter()
         self.construct("iteration_callback", {})
 
-    def reset(self, on_progress, cancel):
-        self.on_progress, self.cancel = on_progress, cancel
+    def reset(self, on_progress, cancel, budget=None):
+        self.on_progress, self.cancel, self.budget = on_progress, cancel, budget
         self.iteration = 0
         self.started = time.perf_counter()
 
@@ -136,7 +175,9 @@ class _IterationCallback(ca.Callback):
             cost = float(arg[ca.nlpsol_out().index("f")]) * self.cost_scale
             self.on_progress(Progress(self.iteration, cost, violation, time.perf_counter() - self.started))
         stop = self.cancel is not None and self.cancel.is_set()
-        return [1 if stop else 0]
+        # the first call reports IPOPT's iteration 0: stop once ``budget`` iterations are done
+        over = self.budget is not None and self.iteration > self.budget
+        return [1 if stop or over else 0]
 
 
 class GaitSolver:
@@ -150,28 +191,33 @@ class GaitSolver:
         self.nlp = nlp or GaitNLP(robot, options, kind=kind)
         self.derivatives = StructuredDerivatives(self.nlp, compile_dir)
         self._callback = _IterationCallback(self.nlp)
-        ipopt = {
+        self._ipopt = {
             "print_level": 0,
             "tol": options.tol,
             "max_iter": options.max_iter,
             "mu_strategy": "adaptive",
             "sb": "yes",
         }
-        # Both solvers share the derivatives assembled from per-instant blocks
-        # (derivatives.py). Warm starts begin at the earlier optimum's primal-dual point,
-        # barely pushed into the interior; the adaptive barrier update then takes 13-29
-        # iterations where a monotone one from mu = 1e-6 took 25-96 (docs/SOLVER.md).
-        common = {"print_time": False, "iteration_callback": self._callback, **self.derivatives.nlpsol_options()}
-        self._solver = ca.nlpsol("gait", "ipopt", self.nlp.nlp, {"ipopt": ipopt, **common})
-        warm_ipopt = dict(ipopt, max_iter=min(options.max_iter, WARM_MAX_ITER), warm_start_init_point="yes",
-                          warm_start_bound_push=1e-9, warm_start_slack_bound_push=1e-9,
-                          warm_start_mult_bound_push=1e-9)
-        self._warm_solver = ca.nlpsol(
-            "gait_warm", "ipopt", self.nlp.nlp,
-            {"ipopt": warm_ipopt, **common},
-        )
+        # Every IPOPT instance shares the derivatives assembled from per-instant blocks
+        # (derivatives.py); one instance per set of warm-start settings, made when first used.
+        self._common = {"print_time": False, "iteration_callback": self._callback,
+                        **self.derivatives.nlpsol_options()}
+        self._solvers: dict[WarmSettings | None, ca.Function] = {}
+        self._solver = self._ipopt_solver(None)
         self.setup_time_s = time.perf_counter() - started
         self._lock = threading.Lock()
+
+    def _ipopt_solver(self, settings: WarmSettings | None) -> ca.Function:
+        """IPOPT with the cold settings (None, or a warm start without multipliers) or
+        ``settings``' warm-start options."""
+        key = settings if settings is not None and settings.multipliers else None
+        if key not in self._solvers:
+            ipopt = dict(self._ipopt)
+            if key is not None:
+                ipopt.update(max_iter=min(self.options.max_iter, WARM_MAX_ITER), **key.ipopt_options())
+            name = "gait" if key is None else f"gait_warm{len(self._solvers)}"
+            self._solvers[key] = ca.nlpsol(name, "ipopt", self.nlp.nlp, {"ipopt": ipopt, **self._common})
+        return self._solvers[key]
 
     def cold_guess(self, speed: float, shape: GuessShape = GuessShape()) -> np.ndarray:
         return self.nlp.lift(initial_guess(self.nlp, speed, shape), speed)
@@ -183,8 +229,11 @@ class GaitSolver:
         shape: GuessShape = GuessShape(),
         on_progress: Callable[[Progress], None] | None = None,
         cancel: threading.Event | None = None,
+        settings: WarmSettings = WARM_PRIMAL_DUAL,
+        budget: int | None = None,
     ) -> GaitSolution:
-        """Solve at ``speed`` from ``warm_start`` (an earlier solution) or a cold guess.
+        """Solve at ``speed`` from ``warm_start`` (an earlier solution, started as
+        ``settings`` say) or a cold guess; stop after ``budget`` iterations if given.
 
         Raises :class:`SolveCancelled` if ``cancel`` is set during the solve.
         """
@@ -198,25 +247,29 @@ class GaitSolver:
                 raise ValueError("the warm start was solved with other options (knots, split, ...)")
             z0 = self.nlp.lift(rescaled_warm_start(self.nlp, warm_start, speed), speed)
             origin = warm_start.notes.get("seed_table") or f"warm start from {warm_start.speed:.3f} m/s"
-            if warm_start.lam_g is not None and warm_start.lam_x is not None:
+            if settings.multipliers and warm_start.lam_g is not None and warm_start.lam_x is not None:
                 multipliers = (warm_start.lam_x, warm_start.lam_g)
         else:
             z0, origin = self.cold_guess(speed, shape), f"cold guess {shape}"
-        return self.solve_parameters(speed, z0, origin, multipliers, on_progress, cancel, speed=speed)
+        return self.solve_parameters(speed, z0, origin, multipliers, on_progress, cancel, speed=speed,
+                                     settings=settings, budget=budget)
 
     def solve_parameters(self, p, z0, origin: str, multipliers=None, on_progress=None, cancel=None,
-                         speed: float | None = None) -> GaitSolution:
+                         speed: float | None = None, settings: WarmSettings = WARM_PRIMAL_DUAL,
+                         budget: int | None = None) -> GaitSolution:
         """IPOPT from z0 at NLP parameter ``p`` (any kind of step); ``multipliers`` =
-        (lam_x, lam_g) of an earlier solve switch to the warm-start settings.
+        (lam_x, lam_g) of an earlier solve switch to the warm-start ``settings``. After
+        ``budget`` iterations the solve stops (status User_Requested_Stop, said in the
+        report's message).
 
         Raises :class:`SolveCancelled` if ``cancel`` is set during the solve.
         """
         solver, extra = self._solver, {}
         if multipliers is not None:
-            solver = self._warm_solver
+            solver = self._ipopt_solver(settings)
             extra = {"lam_x0": multipliers[0], "lam_g0": multipliers[1]}
         with self._lock:  # one IPOPT run at a time per solver object
-            self._callback.reset(on_progress, cancel)
+            self._callback.reset(on_progress, cancel, budget)
             started = time.perf_counter()
             sol = solver(x0=z0, p=p, lbx=self.nlp.lbz, ubx=self.nlp.ubz,
                          lbg=self.nlp.lbg, ubg=self.nlp.ubg, **extra)
@@ -229,6 +282,8 @@ class GaitSolver:
             name="ipopt", status=status, success=status in IPOPT_SUCCESS,
             iterations=int(stats["iter_count"]), solve_time_s=elapsed, setup_time_s=self.setup_time_s,
             evaluation_time_s=sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_")),
+            message=f"stopped at its budget of {budget} iterations"
+            if status == "User_Requested_Stop" and budget is not None else "",
         )
         z = np.array(sol["x"]).ravel()
         if speed is None:  # a non-periodic step: its mean speed, l_s / step time
