@@ -47,8 +47,7 @@ def variants():
                                  mu_strategy="monotone"),
         "mono1e-3": WarmSettings("monotone mu from 1e-3, pushes 1e-3", push=1e-3, mu_init=1e-3,
                                  mu_strategy="monotone"),
-        "target1e-4": WarmSettings("re-centred to mu 1e-4 (warm_start_target_mu), mu_init 1e-4", push=1e-4,
-                                   mu_init=1e-4, target_mu=1e-4),
+        "push1e-3": WarmSettings("pushes 1e-3 (IPOPT's warm-start defaults)", push=1e-3),
         "plain": WarmSettings("plain guess, cold settings", multipliers=False),
     }
 

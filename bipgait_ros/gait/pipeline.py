@@ -12,8 +12,16 @@ from typing import Callable
 from bipgait_ros.gait.cycle import GaitCycle
 from bipgait_ros.gait.guess import GuessShape
 from bipgait_ros.gait.seeds import SeedTable
-from bipgait_ros.gait.solve import GaitSolution, GaitSolver, Progress, SolveCancelled
+from bipgait_ros.gait.solve import (WARM_MAX_ITER, GaitSolution, GaitSolver, Progress,
+                                   SolveCancelled, WarmSettings)
 from bipgait_ros.gait.verify import sample_and_verify
+
+WARM_SETTINGS = WarmSettings("primal-dual, pushes 1e-6", push=1e-6)
+"""How a warm attempt starts from an optimum (bench_warm.py; docs/SOLVER.md, "Robust warm starts")."""
+WARM_SETTINGS_ALT = WarmSettings("primal-dual, pushes 1e-4", push=1e-4)
+"""The second try from the same optimum: pushed further into the interior, another path."""
+WARM_BUDGET = 40
+"""IPOPT iterations of a warm attempt with another warm start after it."""
 
 INFEASIBLE_STATUSES = ("Infeasible_Problem_Detected", "Restoration_Failed",
                        "Converged_To_Local_Infeasibility")
@@ -38,6 +46,32 @@ class GaitResult:
     cycle: GaitCycle
 
 
+@dataclass(frozen=True)
+class Attempt:
+    """One start of the fallback chain of :func:`solve_and_verify`."""
+
+    start: GaitSolution | None   # an earlier optimum, moved to the speed; None: the cold guess
+    settings: WarmSettings = WARM_SETTINGS
+    budget: int | None = None    # IPOPT iterations; None: the solver's own limit
+
+
+def warm_attempts(warm_start: GaitSolution | None, seeded: GaitSolution | None) -> list[Attempt]:
+    """The warm starts to try, in order, before the cold guess: the seed table's entry
+    ``seeded`` (for a table speed its own optimum, between two the neighbour the table's
+    sweep came from), then the cached neighbour ``warm_start``, each with WARM_SETTINGS;
+    then the first of them once more with WARM_SETTINGS_ALT (another path of iterates
+    from the same start). Every attempt but the last stops after WARM_BUDGET iterations;
+    the last has WARM_MAX_ITER, as a cold solve can take minutes. The table comes first
+    even when the neighbour is nearer: from the neighbours 0.02 m/s below a speed the
+    warm start took 39-78 iterations where the table's entry 0.05-0.08 m/s away took
+    17-20 (bench_warm.py; docs/SOLVER.md, "Robust warm starts")."""
+    optima = [s for s in (seeded, warm_start) if s is not None]
+    if not optima:
+        return []
+    chain = [Attempt(s, WARM_SETTINGS, WARM_BUDGET) for s in optima] + [Attempt(optima[0], WARM_SETTINGS_ALT)]
+    return chain[:-1] + [Attempt(chain[-1].start, chain[-1].settings, WARM_MAX_ITER)]
+
+
 def solve_and_verify(
     solver: GaitSolver,
     speed: float,
@@ -50,38 +84,60 @@ def solve_and_verify(
 ) -> GaitResult:
     """A verified optimum at ``speed``, or :class:`GaitFailure` saying why not.
 
-    A seed table (``seeds.py``) that spans ``speed`` gives the warm start unless
-    ``warm_start`` is nearer: a cached neighbour 0.1 m/s away loses to the table's optimum
-    at the speed itself (with the gait-quality defaults the 0.4 -> 0.5 m/s warm start
-    falls back to a long cold solve, the table's 0.5 m/s optimum takes 0-1 iterations).
+    Tries the starts of :func:`warm_attempts` (the seed table's entry for ``speed``, the
+    cached neighbour ``warm_start``, the first of them again with other settings), each
+    with a bounded number of iterations, and last the cold guess: a neighbour's
+    optimum is a convenience, never a reason to fail, and a warm start that wanders (with
+    the gait-quality defaults a start 0.02 m/s away can take hundreds of iterations where
+    the table's entry takes tens) costs WARM_BUDGET iterations, not minutes. Every
+    attempt is listed in the solution's ``notes["attempts"]``; the failed ones also in
+    ``notes["warm_start_failed"]``, and the solution's ``initial_guess`` names the start
+    that succeeded (and the failed ones before it).
 
-    A warm start that fails (no optimum, or one that fails verification) is retried once
-    from the cold guess (unless ``retry_cold`` is false, as for timing warm starts): a
-    neighbour's optimum is a convenience, never a reason to fail.
+    With ``retry_cold`` false only the first start is tried, with WARM_MAX_ITER
+    iterations (for timing one warm start, or polishing a table from given neighbours).
     """
-    if seeds is not None and seeds.covers(speed):
-        seeded = seeds.warm_start(solver.options, speed)
-        if warm_start is None or abs(seeded.speed - speed) <= abs(warm_start.speed - speed):
-            warm_start = seeded
-    if warm_start is not None and not retry_cold:
-        return _solve_once(solver, speed, warm_start, shape, on_progress, cancel)
-    if warm_start is not None:
+    seeded = seeds.warm_start(solver.options, speed) if seeds is not None and seeds.covers(speed) else None
+    chain = warm_attempts(warm_start, seeded)
+    if not retry_cold and chain:
+        chain = [Attempt(chain[0].start, WARM_SETTINGS, WARM_MAX_ITER)]
+    else:
+        chain.append(Attempt(None, budget=None))
+    tried, failed = [], []
+    for attempt in chain:
         try:
-            return _solve_once(solver, speed, warm_start, shape, on_progress, cancel)
+            result = _solve_once(solver, speed, attempt, shape, on_progress, cancel)
         except GaitFailure as exc:
             if exc.reason == "cancelled":
                 raise
-            result = _solve_once(solver, speed, None, shape, on_progress, cancel)
-            result.solution.notes["warm_start_failed"] = (
-                f"{warm_start.notes.get('seed_table') or f'from {warm_start.speed:.3f} m/s'}: {exc}")
-            return result
-    return _solve_once(solver, speed, None, shape, on_progress, cancel)
+            tried.append(_attempt_note(attempt, exc.solution, exc.reason))
+            failed.append(str(exc))
+            if attempt is chain[-1]:
+                if len(failed) > 1:
+                    exc.args = (f"{exc} (before it: {'; '.join(failed[:-1])})",)
+                raise
+            continue
+        solution = result.solution
+        solution.notes["attempts"] = tried + [_attempt_note(attempt, solution, "verified")]
+        if failed:
+            solution.notes["warm_start_failed"] = "; ".join(failed)
+            solution.initial_guess += " after " + "; ".join(
+                f"{n['start']}: {n['outcome']}, {n['iterations']} iterations" for n in tried)
+        return result
 
 
-def _solve_once(solver, speed, warm_start, shape, on_progress, cancel) -> GaitResult:
+def _attempt_note(attempt: Attempt, solution: GaitSolution, outcome: str) -> dict:
+    """One attempt for ``notes["attempts"]`` (JSON-safe)."""
+    rep = solution.report
+    return {"start": solution.initial_guess, "settings": attempt.settings.name if attempt.start else "cold",
+            "budget": attempt.budget, "outcome": outcome + (f" ({rep.message})" if rep.message else ""),
+            "status": rep.status, "iterations": rep.iterations, "solve_s": rep.solve_time_s}
+
+
+def _solve_once(solver, speed, attempt: Attempt, shape, on_progress, cancel) -> GaitResult:
     try:
-        solution = solver.solve(speed, warm_start=warm_start, shape=shape,
-                                on_progress=on_progress, cancel=cancel)
+        solution = solver.solve(speed, warm_start=attempt.start, shape=shape, on_progress=on_progress,
+                                cancel=cancel, settings=attempt.settings, budget=attempt.budget)
     except SolveCancelled as exc:
         raise GaitFailure("cancelled", str(exc)) from exc
     report = solution.report

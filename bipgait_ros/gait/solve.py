@@ -41,9 +41,6 @@ class WarmSettings:
     push: float = 1e-9
     """warm_start_bound_push, _slack_bound_push and _mult_bound_push (the _frac's stay 1e-3)."""
     mu_init: float | None = None
-    target_mu: float | None = None
-    """warm_start_target_mu: complementarity pairs re-centred to this product (IPOPT,
-    experimental)."""
     mu_strategy: str = "adaptive"
 
     def ipopt_options(self) -> dict:
@@ -54,8 +51,6 @@ class WarmSettings:
                "mu_strategy": self.mu_strategy}
         if self.mu_init is not None:
             out["mu_init"] = self.mu_init
-        if self.target_mu is not None:
-            out["warm_start_target_mu"] = self.target_mu
         return out
 
 
@@ -247,7 +242,9 @@ class GaitSolver:
                 raise ValueError("the warm start was solved with other options (knots, split, ...)")
             z0 = self.nlp.lift(rescaled_warm_start(self.nlp, warm_start, speed), speed)
             origin = warm_start.notes.get("seed_table") or f"warm start from {warm_start.speed:.3f} m/s"
-            if settings.multipliers and warm_start.lam_g is not None and warm_start.lam_x is not None:
+            if not settings.multipliers:
+                origin += " (plain guess)"
+            elif warm_start.lam_g is not None and warm_start.lam_x is not None:
                 multipliers = (warm_start.lam_x, warm_start.lam_g)
         else:
             z0, origin = self.cold_guess(speed, shape), f"cold guess {shape}"
