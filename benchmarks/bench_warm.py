@@ -13,7 +13,12 @@ iterations. Every IPOPT success is verified on the 1 kHz grid; its J is compared
 best verified J found at that speed in the run. One process, one solver, one BLAS thread
 (run it with nice); iterations are deterministic for a given start, times depend on load.
 
+With --policy, instead: the library's fallback chain (pipeline.solve_and_verify) at each
+target speed, from the seed table alone (a first gait) and with the neighbour as the
+cached warm start (the node's case): its attempts, iterations, time and J.
+
     nice -n 10 .venv/bin/python benchmarks/bench_warm.py --out benchmarks/results/warm_2026-12-18.json
+    nice -n 10 .venv/bin/python benchmarks/bench_warm.py --policy --out benchmarks/results/warm_policy_2026-12-18.json
     .venv/bin/python benchmarks/bench_warm.py --speeds 0.42 --variants current,push1e-4 --starts table
 """
 from __future__ import annotations
@@ -95,12 +100,27 @@ def starts_at(solver, table, speed, log) -> dict:
     return out
 
 
+def run_policy(solver, table, speed, neighbour) -> dict:
+    from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
+
+    started = time.perf_counter()
+    try:
+        result = solve_and_verify(solver, speed, warm_start=neighbour, seeds=table)
+    except GaitFailure as exc:
+        return {"verified": False, "failure": str(exc), "total_s": time.perf_counter() - started}
+    attempts = result.solution.notes["attempts"]
+    return {"verified": True, "J": float(result.cycle.figures["J"]), "total_s": time.perf_counter() - started,
+            "iterations": sum(a["iterations"] for a in attempts), "attempts": attempts,
+            "initial_guess": result.solution.initial_guess}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--speeds", default=SPEEDS)
     ap.add_argument("--variants", default=",".join(variants()))
     ap.add_argument("--starts", default=",".join(STARTS))
     ap.add_argument("--cap", type=int, default=150, help="iterations per run (default 150)")
+    ap.add_argument("--policy", action="store_true", help="time the library's fallback chain instead")
     ap.add_argument("--out", help="write the results as JSON here (rewritten after every speed)")
     args = ap.parse_args()
 
@@ -124,7 +144,15 @@ def main() -> int:
     for speed in (float(v) for v in args.speeds.split(",")):
         print(f"{speed:.2f} m/s", flush=True)
         starts = starts_at(solver, table, speed, lambda m: print(m, flush=True))
-        for kind in kinds:
+        for kind, nb in (("policy, table", None), ("policy, neighbour + table", starts.get("neighbour"))) \
+                if args.policy else ():
+            row = {"speed": speed, "start": kind, "from_speed": nb.speed if nb else None,
+                   **run_policy(solver, table, speed, nb)}
+            rows.append(row)
+            print(f"  {kind:26s}: {row.get('iterations', '-')} it  {row['total_s']:7.2f} s  verified "
+                  f"{row['verified']}  J {row.get('J')}  [{row.get('initial_guess', row.get('failure'))}]",
+                  flush=True)
+        for kind in kinds if not args.policy else ():
             if kind not in starts:
                 continue
             start = starts[kind]

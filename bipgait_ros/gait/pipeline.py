@@ -12,16 +12,21 @@ from typing import Callable
 from bipgait_ros.gait.cycle import GaitCycle
 from bipgait_ros.gait.guess import GuessShape
 from bipgait_ros.gait.seeds import SeedTable
-from bipgait_ros.gait.solve import (WARM_MAX_ITER, GaitSolution, GaitSolver, Progress,
-                                   SolveCancelled, WarmSettings)
+from bipgait_ros.gait.solve import (Budget, GaitSolution, GaitSolver, Progress, SolveCancelled,
+                                   WarmSettings)
 from bipgait_ros.gait.verify import sample_and_verify
 
 WARM_SETTINGS = WarmSettings("primal-dual, pushes 1e-6", push=1e-6)
 """How a warm attempt starts from an optimum (bench_warm.py; docs/SOLVER.md, "Robust warm starts")."""
 WARM_SETTINGS_ALT = WarmSettings("primal-dual, pushes 1e-4", push=1e-4)
 """The second try from the same optimum: pushed further into the interior, another path."""
-WARM_BUDGET = 40
-"""IPOPT iterations of a warm attempt with another warm start after it."""
+WARM_BUDGET = Budget(iterations=40, seconds=10.0)
+"""Where a warm attempt with another warm start after it stops: past 40 iterations the
+chain's next start is the better bet (bench_warm.py); 10 s is 6x what 40 iterations took
+at load 6, for iterations turned pathologically dear."""
+WARM_LAST_BUDGET = Budget(seconds=60.0)
+"""The last warm attempt before the cold guess: its iterations (WARM_MAX_ITER) or a
+minute, whichever comes first (a pathological warm start went on for 300 s and more)."""
 
 INFEASIBLE_STATUSES = ("Infeasible_Problem_Detected", "Restoration_Failed",
                        "Converged_To_Local_Infeasibility")
@@ -52,7 +57,7 @@ class Attempt:
 
     start: GaitSolution | None   # an earlier optimum, moved to the speed; None: the cold guess
     settings: WarmSettings = WARM_SETTINGS
-    budget: int | None = None    # IPOPT iterations; None: the solver's own limit
+    budget: Budget | None = None  # None: the solver's own limit (WARM_MAX_ITER warm, else max_iter)
 
 
 def warm_attempts(warm_start: GaitSolution | None, seeded: GaitSolution | None) -> list[Attempt]:
@@ -60,16 +65,17 @@ def warm_attempts(warm_start: GaitSolution | None, seeded: GaitSolution | None) 
     ``seeded`` (for a table speed its own optimum, between two the neighbour the table's
     sweep came from), then the cached neighbour ``warm_start``, each with WARM_SETTINGS;
     then the first of them once more with WARM_SETTINGS_ALT (another path of iterates
-    from the same start). Every attempt but the last stops after WARM_BUDGET iterations;
-    the last has WARM_MAX_ITER, as a cold solve can take minutes. The table comes first
+    from the same start). Every attempt but the last stops at WARM_BUDGET; the last has the
+    warm solver's WARM_MAX_ITER iterations (or WARM_LAST_BUDGET), as a cold solve can
+    take minutes. The table comes first
     even when the neighbour is nearer: from the neighbours 0.02 m/s below a speed the
     warm start took 39-78 iterations where the table's entry 0.05-0.08 m/s away took
     17-20 (bench_warm.py; docs/SOLVER.md, "Robust warm starts")."""
     optima = [s for s in (seeded, warm_start) if s is not None]
     if not optima:
         return []
-    chain = [Attempt(s, WARM_SETTINGS, WARM_BUDGET) for s in optima] + [Attempt(optima[0], WARM_SETTINGS_ALT)]
-    return chain[:-1] + [Attempt(chain[-1].start, chain[-1].settings, WARM_MAX_ITER)]
+    return ([Attempt(s, WARM_SETTINGS, WARM_BUDGET) for s in optima]
+            + [Attempt(optima[0], WARM_SETTINGS_ALT, WARM_LAST_BUDGET)])
 
 
 def solve_and_verify(
@@ -95,12 +101,13 @@ def solve_and_verify(
     that succeeded (and the failed ones before it).
 
     With ``retry_cold`` false only the first start is tried, with WARM_MAX_ITER
-    iterations (for timing one warm start, or polishing a table from given neighbours).
+    iterations and no time limit (for timing one warm start, or polishing a table from
+    given neighbours).
     """
     seeded = seeds.warm_start(solver.options, speed) if seeds is not None and seeds.covers(speed) else None
     chain = warm_attempts(warm_start, seeded)
     if not retry_cold and chain:
-        chain = [Attempt(chain[0].start, WARM_SETTINGS, WARM_MAX_ITER)]
+        chain = [Attempt(chain[0].start, WARM_SETTINGS)]
     else:
         chain.append(Attempt(None, budget=None))
     tried, failed = [], []
@@ -130,7 +137,7 @@ def _attempt_note(attempt: Attempt, solution: GaitSolution, outcome: str) -> dic
     """One attempt for ``notes["attempts"]`` (JSON-safe)."""
     rep = solution.report
     return {"start": solution.initial_guess, "settings": attempt.settings.name if attempt.start else "cold",
-            "budget": attempt.budget, "outcome": outcome + (f" ({rep.message})" if rep.message else ""),
+            "budget": str(attempt.budget) if attempt.budget else None, "outcome": outcome + (f" ({rep.message})" if rep.message else ""),
             "status": rep.status, "iterations": rep.iterations, "solve_s": rep.solve_time_s}
 
 

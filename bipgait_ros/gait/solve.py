@@ -60,6 +60,27 @@ into the interior, the adaptive barrier from there."""
 
 
 @dataclass(frozen=True)
+class Budget:
+    """Where a solve stops short of IPOPT's own limits: after ``iterations`` IPOPT
+    iterations or ``seconds`` of wall time, whichever comes first (None: no limit). The
+    time limit is for the pathological case: a warm start whose iterations turned 20-30x
+    dearer than usual (MUMPS and inertia corrections on a near-singular KKT system:
+    149 iterations in 179 s, bench_warm.py 2026-12-18)."""
+
+    iterations: int | None = None
+    seconds: float | None = None
+
+    def exceeded(self, done: int, elapsed_s: float) -> bool:
+        return ((self.iterations is not None and done >= self.iterations)
+                or (self.seconds is not None and elapsed_s >= self.seconds))
+
+    def __str__(self) -> str:
+        parts = ([f"{self.iterations} iterations"] if self.iterations is not None else []) + (
+            [f"{self.seconds:g} s"] if self.seconds is not None else [])
+        return " or ".join(parts) or "none"
+
+
+@dataclass(frozen=True)
 class Progress:
     """What a running solve reports once per IPOPT iteration."""
 
@@ -130,7 +151,7 @@ class _IterationCallback(ca.Callback):
         self.cost_scale = nlp.cost_scale
         self.on_progress: Callable[[Progress], None] | None = None
         self.cancel: threading.Event | None = None
-        self.budget: int | None = None
+        self.budget: Budget | None = None
         self.iteration = 0
         self.started = time.perf_counter()
         self.construct("iteration_callback", {})
@@ -170,8 +191,9 @@ class _IterationCallback(ca.Callback):
             cost = float(arg[ca.nlpsol_out().index("f")]) * self.cost_scale
             self.on_progress(Progress(self.iteration, cost, violation, time.perf_counter() - self.started))
         stop = self.cancel is not None and self.cancel.is_set()
-        # the first call reports IPOPT's iteration 0: stop once ``budget`` iterations are done
-        over = self.budget is not None and self.iteration > self.budget
+        # the first call reports IPOPT's iteration 0
+        over = self.budget is not None and self.budget.exceeded(self.iteration - 1,
+                                                                time.perf_counter() - self.started)
         return [1 if stop or over else 0]
 
 
@@ -225,10 +247,10 @@ class GaitSolver:
         on_progress: Callable[[Progress], None] | None = None,
         cancel: threading.Event | None = None,
         settings: WarmSettings = WARM_PRIMAL_DUAL,
-        budget: int | None = None,
+        budget: Budget | None = None,
     ) -> GaitSolution:
         """Solve at ``speed`` from ``warm_start`` (an earlier solution, started as
-        ``settings`` say) or a cold guess; stop after ``budget`` iterations if given.
+        ``settings`` say) or a cold guess; stop at ``budget`` if given.
 
         Raises :class:`SolveCancelled` if ``cancel`` is set during the solve.
         """
@@ -253,11 +275,11 @@ class GaitSolver:
 
     def solve_parameters(self, p, z0, origin: str, multipliers=None, on_progress=None, cancel=None,
                          speed: float | None = None, settings: WarmSettings = WARM_PRIMAL_DUAL,
-                         budget: int | None = None) -> GaitSolution:
+                         budget: Budget | None = None) -> GaitSolution:
         """IPOPT from z0 at NLP parameter ``p`` (any kind of step); ``multipliers`` =
-        (lam_x, lam_g) of an earlier solve switch to the warm-start ``settings``. After
-        ``budget`` iterations the solve stops (status User_Requested_Stop, said in the
-        report's message).
+        (lam_x, lam_g) of an earlier solve switch to the warm-start ``settings``. At
+        ``budget`` the solve stops (status User_Requested_Stop, said in the report's
+        message).
 
         Raises :class:`SolveCancelled` if ``cancel`` is set during the solve.
         """
@@ -279,7 +301,7 @@ class GaitSolver:
             name="ipopt", status=status, success=status in IPOPT_SUCCESS,
             iterations=int(stats["iter_count"]), solve_time_s=elapsed, setup_time_s=self.setup_time_s,
             evaluation_time_s=sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_")),
-            message=f"stopped at its budget of {budget} iterations"
+            message=f"stopped at its budget of {budget}"
             if status == "User_Requested_Stop" and budget is not None else "",
         )
         z = np.array(sol["x"]).ravel()

@@ -7,10 +7,10 @@ import pytest
 
 from bipgait_ros.gait import pipeline
 from bipgait_ros.gait.nlp import GaitOptions
-from bipgait_ros.gait.pipeline import (WARM_BUDGET, WARM_SETTINGS, WARM_SETTINGS_ALT, solve_and_verify,
+from bipgait_ros.gait.pipeline import (WARM_BUDGET, WARM_LAST_BUDGET, WARM_SETTINGS, WARM_SETTINGS_ALT, solve_and_verify,
                                        warm_attempts)
 from bipgait_ros.gait.seeds import find_seed_table, options_sha256
-from bipgait_ros.gait.solve import WARM_MAX_ITER, GaitSolution, GaitSolver
+from bipgait_ros.gait.solve import Budget, GaitSolution, GaitSolver
 from bipgait_ros.model.robot import load_robot
 from bipgait_ros.service.settings import packaged_robot_file
 
@@ -36,9 +36,9 @@ def test_chain_tries_the_table_then_the_neighbour_then_other_settings(solver, ta
     chain = warm_attempts(neighbour, seeded)
     assert [(a.start, a.settings, a.budget) for a in chain] == [
         (seeded, WARM_SETTINGS, WARM_BUDGET), (neighbour, WARM_SETTINGS, WARM_BUDGET),
-        (seeded, WARM_SETTINGS_ALT, WARM_MAX_ITER)]
+        (seeded, WARM_SETTINGS_ALT, WARM_LAST_BUDGET)]
     assert [(a.start, a.settings, a.budget) for a in warm_attempts(neighbour, None)] == [
-        (neighbour, WARM_SETTINGS, WARM_BUDGET), (neighbour, WARM_SETTINGS_ALT, WARM_MAX_ITER)]
+        (neighbour, WARM_SETTINGS, WARM_BUDGET), (neighbour, WARM_SETTINGS_ALT, WARM_LAST_BUDGET)]
     assert warm_attempts(None, None) == []
     # solver policy stays out of the options that key the cache, the table and the steps
     assert options_sha256(solver.options) == table.options_sha256
@@ -53,7 +53,7 @@ def test_a_warm_start_over_its_budget_falls_back_and_returns_a_verified_optimum(
     k = int(np.argmin(np.abs(table.speeds - 0.4)))
     poor = GaitSolution(1.26, table.z[k], direct.solution.report, solver.options, "poor",
                         lam_x=table.lam_x[k], lam_g=table.lam_g[k])
-    monkeypatch.setattr(pipeline, "WARM_BUDGET", 2)
+    monkeypatch.setattr(pipeline, "WARM_BUDGET", Budget(iterations=2))
     result = solve_and_verify(solver, speed, warm_start=poor, seeds=table)
     sol = result.solution
     assert result.cycle.verification["passed"]
