@@ -57,11 +57,11 @@ def variants():
     }
 
 
-def run_one(solver, speed, start, settings, cap) -> dict:
+def run_one(solver, speed, start, settings, budget) -> dict:
     from bipgait_ros.gait.verify import sample_and_verify
 
     started = time.perf_counter()
-    sol = solver.solve(speed, warm_start=start, settings=settings, budget=cap)
+    sol = solver.solve(speed, warm_start=start, settings=settings, budget=budget)
     rep = sol.report
     row = {"iterations": rep.iterations, "status": rep.status, "success": rep.success,
            "solve_s": rep.solve_time_s, "verified": False, "J": None}
@@ -120,16 +120,18 @@ def main() -> int:
     ap.add_argument("--variants", default=",".join(variants()))
     ap.add_argument("--starts", default=",".join(STARTS))
     ap.add_argument("--cap", type=int, default=150, help="iterations per run (default 150)")
+    ap.add_argument("--cap-s", type=float, default=None, help="seconds per run (default: no limit)")
     ap.add_argument("--policy", action="store_true", help="time the library's fallback chain instead")
     ap.add_argument("--out", help="write the results as JSON here (rewritten after every speed)")
     args = ap.parse_args()
 
     from bipgait_ros.gait.nlp import GaitOptions
     from bipgait_ros.gait.seeds import find_seed_table
-    from bipgait_ros.gait.solve import GaitSolver
+    from bipgait_ros.gait.solve import Budget, GaitSolver
     from bipgait_ros.model.robot import load_robot
     from bipgait_ros.service.settings import packaged_robot_file
 
+    budget = Budget(args.cap, args.cap_s)
     solver = GaitSolver(load_robot(packaged_robot_file()), GaitOptions())
     table, note = find_seed_table(solver.robot.source_sha256, solver.options, solver.nlp)
     if table is None:
@@ -137,7 +139,7 @@ def main() -> int:
     chosen = {k: v for k, v in variants().items() if k in args.variants.split(",")}
     kinds = args.starts.split(",")
     meta = {"started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-            "machine": f"{platform.machine()}, {os.cpu_count()} cores", "cap": args.cap,
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores", "cap": str(Budget(args.cap, args.cap_s)),
             "load_average_1min": {"start": os.getloadavg()[0]},
             "variants": {k: repr(v) for k, v in chosen.items()}}
     rows = []
@@ -158,7 +160,7 @@ def main() -> int:
             start = starts[kind]
             for name, settings in chosen.items():
                 row = {"speed": speed, "start": kind, "from_speed": start.speed, "variant": name,
-                       **run_one(solver, speed, start, settings, args.cap)}
+                       **run_one(solver, speed, start, settings, budget)}
                 rows.append(row)
                 print(f"  {kind:10s} {start.speed:5.3f} {name:10s}: {row['iterations']:4d} it "
                       f"{row['status']:24s} {row['solve_s']:7.2f} s  verified {row['verified']!s:5s} "

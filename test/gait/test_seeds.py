@@ -12,25 +12,8 @@ from bipgait_ros.gait.atlas import parse_speeds
 from bipgait_ros.gait.nlp import GaitOptions
 from bipgait_ros.gait.pipeline import solve_and_verify
 from bipgait_ros.gait.seeds import SEED_SPEEDS, SeedTable, find_seed_table, table_file_name
-from bipgait_ros.gait.solve import GaitSolver
 from bipgait_ros.model.robot import load_robot
 from bipgait_ros.service.settings import packaged_robot_file
-
-REGENERATE = "regenerate it with `bipgait seeds --out bipgait_ros/data/seeds`"
-
-
-@pytest.fixture(scope="module")
-def solver():
-    return GaitSolver(load_robot(packaged_robot_file()), GaitOptions())
-
-
-@pytest.fixture(scope="module")
-def table(solver):
-    table, note = find_seed_table(solver.robot.source_sha256, solver.options, solver.nlp)
-    assert table is not None, f"the packaged seed table does not fit config/bip.yaml and the default options " \
-                              f"({note}): {REGENERATE}"
-    return table
-
 
 @pytest.fixture
 def changed_robot(tmp_path):

@@ -6,25 +6,10 @@ import numpy as np
 import pytest
 
 from bipgait_ros.gait import pipeline
-from bipgait_ros.gait.nlp import GaitOptions
 from bipgait_ros.gait.pipeline import (WARM_BUDGET, WARM_LAST_BUDGET, WARM_SETTINGS, WARM_SETTINGS_ALT, solve_and_verify,
                                        warm_attempts)
-from bipgait_ros.gait.seeds import find_seed_table, options_sha256
-from bipgait_ros.gait.solve import Budget, GaitSolution, GaitSolver
-from bipgait_ros.model.robot import load_robot
-from bipgait_ros.service.settings import packaged_robot_file
-
-
-@pytest.fixture(scope="module")
-def solver():
-    return GaitSolver(load_robot(packaged_robot_file()), GaitOptions())
-
-
-@pytest.fixture(scope="module")
-def table(solver):
-    table, note = find_seed_table(solver.robot.source_sha256, solver.options, solver.nlp)
-    assert table is not None, note
-    return table
+from bipgait_ros.gait.seeds import options_sha256
+from bipgait_ros.gait.solve import Budget, GaitSolution
 
 
 def j_at(table, speed):
