@@ -7,7 +7,8 @@ Not a test. For each target speed, IPOPT starts from
   table_side  the entry the table picks (the side its generating sweep came from), where
               that is not the nearest;
   neighbour   an optimum 0.02 m/s below the target (above, where below is a table speed),
-              itself solved from the table (as the node's cache holds one),
+              itself solved from the table by the library's chain (pipeline.solve_and_verify,
+              as the node's cache would hold it),
 under each variant of solve.WarmSettings (VARIANTS below), each run stopped after --cap
 iterations. Every IPOPT success is verified on the 1 kHz grid; its J is compared with the
 best verified J found at that speed in the run. One process, one solver, one BLAS thread
@@ -72,7 +73,7 @@ def run_one(solver, speed, start, settings, budget) -> dict:
     return row
 
 
-def starts_at(solver, table, speed, log) -> dict:
+def starts_at(solver, table, speed, log, neighbour=True) -> dict:
     """{start kind: GaitSolution} for one target speed."""
     import numpy as np
 
@@ -87,11 +88,13 @@ def starts_at(solver, table, speed, log) -> dict:
     else:
         out["table"] = table.warm_start(solver.options, float(table.speeds[k]))
         out["table_side"] = side
+    if not neighbour:
+        return out
     v_n = round(speed + NEIGHBOUR_OFFSET, 6)
     if np.min(np.abs(table.speeds - v_n)) < 1e-6:  # a table speed is no neighbour: the other side
         v_n = round(speed - NEIGHBOUR_OFFSET, 6)
-    try:
-        res = solve_and_verify(solver, v_n, seeds=table, retry_cold=False)
+    try:  # the library's chain: a single warm start from 0.9 to 0.93 m/s ran for minutes
+        res = solve_and_verify(solver, v_n, seeds=table)
         out["neighbour"] = res.solution
         log(f"  neighbour {v_n:.3f} m/s from {res.solution.initial_guess}: "
             f"{res.solution.report.iterations} it, J {res.cycle.figures['J']:.6f}")
@@ -145,7 +148,8 @@ def main() -> int:
     rows = []
     for speed in (float(v) for v in args.speeds.split(",")):
         print(f"{speed:.2f} m/s", flush=True)
-        starts = starts_at(solver, table, speed, lambda m: print(m, flush=True))
+        starts = starts_at(solver, table, speed, lambda m: print(m, flush=True),
+                           neighbour=args.policy or "neighbour" in kinds)
         for kind, nb in (("policy, table", None), ("policy, neighbour + table", starts.get("neighbour"))) \
                 if args.policy else ():
             row = {"speed": speed, "start": kind, "from_speed": nb.speed if nb else None,

@@ -60,18 +60,18 @@ class Attempt:
     budget: Budget | None = None  # None: the solver's own limit (WARM_MAX_ITER warm, else max_iter)
 
 
-def warm_attempts(warm_start: GaitSolution | None, seeded: GaitSolution | None) -> list[Attempt]:
+def warm_attempts(warm_start: GaitSolution | None, seeded: list[GaitSolution]) -> list[Attempt]:
     """The warm starts to try, in order, before the cold guess: the seed table's entry
-    ``seeded`` (for a table speed its own optimum, between two the neighbour the table's
-    sweep came from), then the cached neighbour ``warm_start``, each with WARM_SETTINGS;
-    then the first of them once more with WARM_SETTINGS_ALT (another path of iterates
-    from the same start). Every attempt but the last stops at WARM_BUDGET; the last has the
-    warm solver's WARM_MAX_ITER iterations (or WARM_LAST_BUDGET), as a cold solve can
-    take minutes. The table comes first
-    even when the neighbour is nearer: from the neighbours 0.02 m/s below a speed the
-    warm start took 39-78 iterations where the table's entry 0.05-0.08 m/s away took
-    17-20 (bench_warm.py; docs/SOLVER.md, "Robust warm starts")."""
-    optima = [s for s in (seeded, warm_start) if s is not None]
+    (``seeded[0]``: for a table speed its own optimum, between two the neighbour the
+    table's sweep came from), the cached neighbour ``warm_start``, the table's other
+    neighbour (``seeded[1:]``), each with WARM_SETTINGS and stopped at WARM_BUDGET; then
+    the first of them once more with WARM_SETTINGS_ALT (another path of iterates from the
+    same start) and WARM_LAST_BUDGET, as a cold solve can take minutes.
+
+    The table comes first even when the neighbour is nearer: from neighbours 0.02 m/s
+    below a speed the warm start took 39-115 iterations or did not finish where the
+    table's entry took 11-24 (bench_warm.py; docs/SOLVER.md, "Robust warm starts")."""
+    optima = seeded[:1] + ([warm_start] if warm_start is not None else []) + seeded[1:]
     if not optima:
         return []
     return ([Attempt(s, WARM_SETTINGS, WARM_BUDGET) for s in optima]
@@ -91,8 +91,8 @@ def solve_and_verify(
     """A verified optimum at ``speed``, or :class:`GaitFailure` saying why not.
 
     Tries the starts of :func:`warm_attempts` (the seed table's entry for ``speed``, the
-    cached neighbour ``warm_start``, the first of them again with other settings), each
-    with a bounded number of iterations, and last the cold guess: a neighbour's
+    cached neighbour ``warm_start``, the table's other entry, the first of them again with
+    other settings), each with a bounded budget, and last the cold guess: a neighbour's
     optimum is a convenience, never a reason to fail, and a warm start that wanders (with
     the gait-quality defaults a start 0.02 m/s away can take hundreds of iterations where
     the table's entry takes tens) costs WARM_BUDGET iterations, not minutes. Every
@@ -104,7 +104,7 @@ def solve_and_verify(
     iterations and no time limit (for timing one warm start, or polishing a table from
     given neighbours).
     """
-    seeded = seeds.warm_start(solver.options, speed) if seeds is not None and seeds.covers(speed) else None
+    seeded = seeds.warm_starts(solver.options, speed) if seeds is not None and seeds.covers(speed) else []
     chain = warm_attempts(warm_start, seeded)
     if not retry_cold and chain:
         chain = [Attempt(chain[0].start, WARM_SETTINGS)]

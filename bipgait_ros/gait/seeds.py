@@ -83,6 +83,19 @@ class SeedTable:
                 k = hi - 1
             elif self.speeds[hi] <= self.start_speed:      # and down through here
                 k = hi
+        return self._entry(options, k)
+
+    def warm_starts(self, options: GaitOptions, speed: float) -> list[GaitSolution]:
+        """:meth:`warm_start`'s entry, then between two table speeds the other neighbour
+        (a second start when the first wanders: with the gait-quality defaults the 0.9 m/s
+        entry is a cold solve's, on another branch than the sweep's 1.0 m/s one)."""
+        first = self.warm_start(options, speed)
+        hi = int(np.clip(np.searchsorted(self.speeds, speed), 1, len(self.speeds) - 1))
+        others = [k for k in (hi - 1, hi) if abs(self.speeds[k] - first.speed) > 1e-9
+                  and abs(first.speed - speed) > 1e-9]
+        return [first] + [self._entry(options, k) for k in others]
+
+    def _entry(self, options: GaitOptions, k: int) -> GaitSolution:
         seed = GaitSolution(float(self.speeds[k]), self.z[k], SolverReport("seed table", "stored", True, 0, 0.0, 0.0),
                             options, "seed table", lam_x=self.lam_x[k], lam_g=self.lam_g[k])
         seed.notes["seed_table"] = f"seed table ({self.speeds[k]:.2f} m/s)"

@@ -16,21 +16,24 @@ def j_at(table, speed):
     return table.J[int(np.argmin(np.abs(table.speeds - speed)))]
 
 
-def test_chain_tries_the_table_then_the_neighbour_then_other_settings(solver, table):
-    seeded, neighbour = table.warm_start(solver.options, 0.42), table.warm_start(solver.options, 0.4)
+def test_chain_tries_the_table_then_the_neighbour_then_the_other_entry_then_other_settings(solver, table):
+    seeded = table.warm_starts(solver.options, 0.42)
+    assert [s.speed for s in seeded] == [0.5, 0.4]  # the sweep's side (from 0.8 m/s down), the other
+    assert [s.speed for s in table.warm_starts(solver.options, 1.3)] == [1.3]
+    neighbour = table.warm_start(solver.options, 0.44)
     chain = warm_attempts(neighbour, seeded)
     assert [(a.start, a.settings, a.budget) for a in chain] == [
-        (seeded, WARM_SETTINGS, WARM_BUDGET), (neighbour, WARM_SETTINGS, WARM_BUDGET),
-        (seeded, WARM_SETTINGS_ALT, WARM_LAST_BUDGET)]
-    assert [(a.start, a.settings, a.budget) for a in warm_attempts(neighbour, None)] == [
+        (seeded[0], WARM_SETTINGS, WARM_BUDGET), (neighbour, WARM_SETTINGS, WARM_BUDGET),
+        (seeded[1], WARM_SETTINGS, WARM_BUDGET), (seeded[0], WARM_SETTINGS_ALT, WARM_LAST_BUDGET)]
+    assert [(a.start, a.settings, a.budget) for a in warm_attempts(neighbour, [])] == [
         (neighbour, WARM_SETTINGS, WARM_BUDGET), (neighbour, WARM_SETTINGS_ALT, WARM_LAST_BUDGET)]
-    assert warm_attempts(None, None) == []
+    assert warm_attempts(None, []) == []
     # solver policy stays out of the options that key the cache, the table and the steps
     assert options_sha256(solver.options) == table.options_sha256
 
 
 def test_a_warm_start_over_its_budget_falls_back_and_returns_a_verified_optimum(solver, table, monkeypatch):
-    """A budget of 2 iterations stops the table's start and a poor cached neighbour (the
+    """A budget of 2 iterations stops the table's starts and a poor cached neighbour (the
     0.4 m/s optimum labelled 1.26 m/s); the last warm attempt (the table's entry with the
     other settings) still reaches the optimum a single table start finds."""
     speed = 1.25
@@ -44,12 +47,12 @@ def test_a_warm_start_over_its_budget_falls_back_and_returns_a_verified_optimum(
     assert result.cycle.verification["passed"]
     attempts = sol.notes["attempts"]
     assert [a["start"] for a in attempts] == ["seed table (1.20 m/s)", "warm start from 1.260 m/s",
-                                              "seed table (1.20 m/s)"]
-    assert [a["settings"] for a in attempts] == [WARM_SETTINGS.name, WARM_SETTINGS.name, WARM_SETTINGS_ALT.name]
-    for failed in attempts[:2]:
+                                              "seed table (1.30 m/s)", "seed table (1.20 m/s)"]
+    assert [a["settings"] for a in attempts] == [WARM_SETTINGS.name] * 3 + [WARM_SETTINGS_ALT.name]
+    for failed in attempts[:3]:
         assert failed["outcome"] == "solver_failure (stopped at its budget of 2 iterations)"
         assert failed["iterations"] <= 2
-    assert attempts[2]["outcome"] == "verified" and attempts[2]["iterations"] == sol.report.iterations
+    assert attempts[3]["outcome"] == "verified" and attempts[3]["iterations"] == sol.report.iterations
     assert sol.initial_guess.startswith("seed table (1.20 m/s) after seed table (1.20 m/s): solver_failure")
     assert "warm start from 1.260 m/s" in sol.notes["warm_start_failed"]
     assert result.cycle.figures["J"] == pytest.approx(direct.cycle.figures["J"], rel=1e-6)
