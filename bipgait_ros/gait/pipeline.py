@@ -136,8 +136,10 @@ def solve_and_verify(
 def _attempt_note(attempt: Attempt, solution: GaitSolution, outcome: str) -> dict:
     """One attempt for ``notes["attempts"]`` (JSON-safe)."""
     rep = solution.report
-    return {"start": solution.initial_guess, "settings": attempt.settings.name if attempt.start else "cold",
-            "budget": str(attempt.budget) if attempt.budget else None, "outcome": outcome + (f" ({rep.message})" if rep.message else ""),
+    return {"start": solution.initial_guess,
+            "settings": attempt.settings.name if attempt.start is not None else "cold",
+            "budget": str(attempt.budget) if attempt.budget is not None else None,
+            "outcome": outcome + (f" ({rep.message})" if rep.message else ""),
             "status": rep.status, "iterations": rep.iterations, "solve_s": rep.solve_time_s}
 
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from bipgait_ros.gait import pipeline
-from bipgait_ros.gait.pipeline import (WARM_BUDGET, WARM_LAST_BUDGET, WARM_SETTINGS, WARM_SETTINGS_ALT, solve_and_verify,
-                                       warm_attempts)
+from bipgait_ros.gait.pipeline import (WARM_BUDGET, WARM_LAST_BUDGET, WARM_SETTINGS, WARM_SETTINGS_ALT,
+                                       solve_and_verify, warm_attempts)
 from bipgait_ros.gait.seeds import options_sha256
 from bipgait_ros.gait.solve import Budget, GaitSolution
 
