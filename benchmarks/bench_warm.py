@@ -9,14 +9,16 @@ Not a test. For each target speed, IPOPT starts from
   neighbour   an optimum 0.02 m/s below the target (above, where below is a table speed),
               itself solved from the table by the library's chain (pipeline.solve_and_verify,
               as the node's cache would hold it),
-under each variant of solve.WarmSettings (VARIANTS below), each run stopped after --cap
+under each variant of solve.WarmSettings (variants() below), each run stopped after --cap
 iterations. Every IPOPT success is verified on the 1 kHz grid; its J is compared with the
 best verified J found at that speed in the run. One process, one solver, one BLAS thread
 (run it with nice); iterations are deterministic for a given start, times depend on load.
 
 With --policy, instead: the library's fallback chain (pipeline.solve_and_verify) at each
 target speed, from the seed table alone (a first gait) and with the neighbour as the
-cached warm start (the node's case): its attempts, iterations, time and J.
+cached warm start (the node's case): its attempts, iterations, time and J. The figures of
+docs/SOLVER.md were taken with PYTHONPATH=. (the work tree's package; scripts/setup.sh
+installs a copy into .venv).
 
     nice -n 10 .venv/bin/python benchmarks/bench_warm.py --out benchmarks/results/warm_2026-12-18.json
     nice -n 10 .venv/bin/python benchmarks/bench_warm.py --policy --out benchmarks/results/warm_policy_2026-12-18.json
