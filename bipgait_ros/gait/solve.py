@@ -283,11 +283,9 @@ class GaitSolver:
 
         Raises :class:`SolveCancelled` if ``cancel`` is set during the solve.
         """
-        solver, extra = self._solver, {}
-        if multipliers is not None:
-            solver = self._ipopt_solver(settings)
-            extra = {"lam_x0": multipliers[0], "lam_g0": multipliers[1]}
-        with self._lock:  # one IPOPT run at a time per solver object
+        extra = {} if multipliers is None else {"lam_x0": multipliers[0], "lam_g0": multipliers[1]}
+        with self._lock:  # one IPOPT run at a time per solver object (and one instance per settings)
+            solver = self._solver if multipliers is None else self._ipopt_solver(settings)
             self._callback.reset(on_progress, cancel, budget)
             started = time.perf_counter()
             sol = solver(x0=z0, p=p, lbx=self.nlp.lbz, ubx=self.nlp.ubz,
