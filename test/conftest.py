@@ -272,51 +272,42 @@ def robot():
     return load_robot()
 
 
-
-WALK_FORMULATION = "paper"
-"""The walk tests' formulation. Chosen when, with the gait-quality defaults, the transitions
-between the seed table's cycles were found infeasible from the mean of the two cycles
-(0.4 -> 0.5 m/s: Infeasible_Problem_Detected after 376 iterations; 0.5 -> 0.6 after 594);
-the guess from gait A's step (steps.py, merged later) solves them with the defaults (62
-iterations), but these node tests have only been run with the paper's formulation."""
-
-
 @pytest.fixture(scope="session")
-def walk_dirs(test_tmp_dir):
-    """(cache_dir, settings) of the walk tests' nodes: the paper formulation."""
-    from bipgait_ros.service import ServiceSettings
-
-    cache = test_tmp_dir / "walk_cache"
-    return cache, ServiceSettings(formulation=WALK_FORMULATION, cache_dir=str(cache),
-                                  bag_dir=str(test_tmp_dir / "walk_service_bags"))
-
-
-@pytest.fixture(scope="session")
-def walk_steps(walk_dirs):
-    """(cycle 0.4, cycle 0.5 as GaitResults, the transition 0.4 -> 0.5 m/s Step), solved once
-    per session: the cycles by a GaitService on the walk tests' cache directory (so that
-    a node on that directory loads exactly these cycles), the transition between them by
-    a WalkPlanner, stored where such a node reads its steps (``<cache_dir>/steps``,
-    ``gait.step_cache``): the node finds it solved."""
-    from bipgait_ros.gait.pipeline import GaitResult
-    from bipgait_ros.gait.step_cache import StepStore
+def walk_planner():
+    """A WalkPlanner on the default options (the node's) with the packaged steps, holding
+    the 0.4 and 0.5 m/s cycles from the packaged seed table (0-1 iterations each, after
+    the cycle solver's set-up). ``planner.messages``: what it logged."""
     from bipgait_ros.gait.steps import StepSolvers
     from bipgait_ros.gait.walk import WalkPlanner
-    from bipgait_ros.service.gait_service import GaitService
+    from bipgait_ros.model.robot import load_robot
 
-    cache, settings = walk_dirs
-    service = GaitService(settings)
-    try:
-        cycles = {}
-        for v in (0.4, 0.5):
-            answer = service.get_gait(v)
-            assert answer.success, answer.message
-            entry = service.entry(v)
-            cycles[v] = GaitResult(entry.solution, entry.cycle)
-    finally:
-        service.close()
-    planner = WalkPlanner(StepSolvers(service.robot, settings.gait_options()),
-                          store=StepStore(cache / "steps", packaged=()))
-    planner.cycles.update(cycles)
-    transition = planner.transition(0.4, 0.5)  # solved, and saved into the store
-    return cycles[0.4], cycles[0.5], transition
+    messages: list[str] = []
+    planner = WalkPlanner(StepSolvers(load_robot()), log=messages.append)
+    planner.messages = messages
+    for v in (0.4, 0.5):
+        planner.cycle(v)
+    return planner
+
+
+@pytest.fixture(scope="session")
+def packaged_step(walk_planner):
+    """``packaged_step(kind, from, to)``: that step of the walk planner, which must be one
+    of the packaged steps (read and re-verified, not solved): the start into 0.4 m/s, the
+    transitions between neighbouring atlas speeds, the stop from 0.4 m/s. A node on the
+    defaults serves the same steps for the same (seed-table) cycles."""
+    get = {"start": lambda a, b: walk_planner.start(b), "stop": lambda a, b: walk_planner.stop(a),
+           "transition": walk_planner.transition}
+
+    def step(kind: str, a: float, b: float):
+        out = get[kind](a, b)
+        label = f"{kind} {a:.3f} -> {b:.3f} m/s"
+        assert f"{label}: stored step" in walk_planner.messages, (label, walk_planner.messages)
+        return out
+
+    return step
+
+
+@pytest.fixture(scope="session")
+def walk_steps(walk_planner, packaged_step):
+    """(cycle 0.4, cycle 0.5 as GaitResults, the packaged transition 0.4 -> 0.5 m/s Step)."""
+    return walk_planner.cycle(0.4), walk_planner.cycle(0.5), packaged_step("transition", 0.4, 0.5)

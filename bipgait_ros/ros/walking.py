@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -47,6 +47,9 @@ WALK_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliabili
 HORIZON_S = 0.15
 """The next step is committed this long before a step boundary: more than the stream's
 0.1 s batch, so a route ready by then starts at that boundary."""
+STREAM_START_TIMEOUT_S = 5.0
+"""How long a ~/set_speed answer from rest waits at most for its walk's stream to begin
+(it takes a tick or two), so that its start_stamp is that stream's."""
 CMD_VEL_TOLERANCE = 1e-9
 """|component| above which a Twist's components other than linear.x count as given."""
 
@@ -76,6 +79,8 @@ class WalkInterface:
         self._jobs = ThreadPoolExecutor(1, thread_name_prefix="bipgait-walk-jobs")
         self.bags: list[str] = []
         self._recorded = 0
+        self._streamed = None     # the engine's walk the stream plays (once its stream has begun)
+        self._stream_waiters: list[Future] = []
         self.state_pub = node.create_publisher(WalkState, "~/walk_state", WALK_STATE_QOS)
         self.set_speed_srv = node.create_service(SetSpeed, "~/set_speed", self._on_set_speed,
                                                  qos_profile=SERVICE_QOS, callback_group=group)
@@ -121,6 +126,8 @@ class WalkInterface:
             self.streamer.walk(make)
         except RuntimeError as exc:
             self.engine.reset(f"not taken over: {exc}")
+        else:
+            self._streaming(self.engine.walk)
 
     def _new_sampler(self) -> WalkSampler:
         self.sampler = WalkSampler(self.engine, key=("walk", time.monotonic_ns()))
@@ -132,6 +139,10 @@ class WalkInterface:
             if not future.done():
                 await self.node._until(future)
             answer = future.result()
+            if answer.accepted and self.engine.walk.steps and self._streamed is not self.engine.walk:
+                # a walk from rest: its stream begins (in the jobs thread) just after this
+                # answer; its start_stamp is that stream's
+                await self.node._until(self._walk_streamed(), timeout_s=STREAM_START_TIMEOUT_S)
         except Exception as exc:  # noqa: BLE001 - keep serving whatever a request does
             self.node.get_logger().error(f"set_speed {request.speed}: {exc!r}")
             response.accepted, response.reason = False, f"internal error: {exc}"
@@ -173,6 +184,26 @@ class WalkInterface:
             if self.sampler is not None or not self.engine.walk.steps or self.engine.time > 0.0:
                 return  # streaming already, or not a fresh walk from rest
             self.streamer.walk(lambda t, streamed: (self._new_sampler(), 0.0))
+            self._streaming(self.engine.walk)
+
+    def _streaming(self, walk) -> None:
+        """The stream now plays ``walk`` (its stamp origin is set): release the answers
+        waiting for it."""
+        with self._lock:
+            self._streamed = walk
+            waiters, self._stream_waiters = self._stream_waiters, []
+        for f in waiters:
+            f.set_result(None)
+
+    def _walk_streamed(self) -> Future:
+        """A future done once the stream plays the engine's current walk."""
+        done: Future = Future()
+        with self._lock:
+            if self._streamed is self.engine.walk:
+                done.set_result(None)
+            else:
+                self._stream_waiters.append(done)
+        return done
 
     def publish_state(self, event: str = "", row: int | None = None, t: float | None = None,
                       stamp_ns: int | None = None) -> None:
@@ -219,6 +250,11 @@ class WalkInterface:
             self.sampler = None
             if not self.engine.ended:  # now, before a command can begin a new walk
                 self.engine.reset("the walk stream stopped: idle, at rest")
+            elif t_last >= self.engine.duration - 0.5 / self.streamer.rate_hz:
+                # it ran to the end of its stop step: say so, stamped just after its last sample
+                t = max(t_last, self.engine.duration)
+                self.publish_state(event=f"at rest: the walk of {len(steps)} steps ended with its stop step",
+                                   t=t, stamp_ns=stamp0_ns + int(round(t * 1e9)))
 
     def _record(self, steps, starts, t_last: float, stamp0_ns: int, rate_hz: float) -> str:
         settings = self.node.settings

@@ -1,23 +1,35 @@
-"""Continuous walking through the node (issue 10): ~/set_speed, ~/cmd_vel, ~/walk_state, the
-walk stream and its bag, over loopback DDS with a real node process.
+"""Continuous walking through the node (issue 10) on the default options: ~/set_speed,
+~/cmd_vel, ~/walk_state, the walk stream and its bags, over loopback DDS with a real node
+process.
 
-One scenario per module (a node of its own, ``bipgait_walk``): GetGait 0.4 m/s (streamed
-looped, as before), then ``~/set_speed`` 0.5 m/s: the walk takes the stream over and the
-change comes as the real 0.4 -> 0.5 m/s transition step (solved once per session by the
-``walk_steps`` fixture and read by the node from ``<cache_dir>/steps``; the node's
-worker process solves nothing). Refusals (out of range, NaN, sideways cmd_vel) follow,
-then a stop, whose step cannot be solved within the node's ``walk_solve_timeout_s``
-(the stop step has no verified optimum yet, docs/WALKING.md): the node keeps walking
-0.5 m/s and says so. ``~/stop_stream`` ends the walk, which the node records as a bag.
+One scenario per module, one node of its own (``bipgait_walk``: the default options, a
+cache of its own). Its cycles come from the packaged seed table and every step it walks
+from the packaged steps (bipgait_ros/data/steps): nothing is solved (checked in its log).
 
-What this does not cover, for its cost here: 0.4 -> 0.8 -> 1.3 -> 0.4 -> 0 (each new
-transition costs a bounded-step solve of seconds to minutes, the stop is not solved);
-starts from rest (a start step took 1138 iterations cold).
+1. GetGait 0.4 m/s (streamed looped, as before), then ``~/set_speed 0.5``: the walk takes
+   the stream over and the change comes as the 0.4 -> 0.5 m/s transition (prewarmed by
+   ``walk_prewarm_speeds: [0.4]``). ``bipgait speed``, refusals (out of range, NaN,
+   sideways cmd_vel). ``~/set_speed 0``: the transition 0.5 -> 0.4 m/s and the stop from
+   0.4 m/s, then at rest: the stream ends and the walk is recorded as a bag.
+2. At rest, ``~/set_speed 0.4``: a new walk whose first step is the start step from the
+   rest stance, then 0.4 m/s cycles; ``~/set_speed 0``: the stop step, at rest again.
+3. At rest, ``~/set_speed 1.7``: beyond the seed table and the packaged steps, its steps
+   are not solved within the node's ``walk_solve_timeout_s``: the node stays at rest and
+   says so.
+
+Checked: every junction of the stream (stamps strictly increasing on the tick grid,
+joint position, velocity and effort changes between samples within what the walked
+steps' own velocities, accelerations and torque rates allow, continuous odometry), the
+second walk sample for sample against the test's own walk of the same packaged steps,
+``~/walk_state`` (phases, steps, start_step/walking/stop_step, idle at rest), both bags
+(read with rosbags, equal to the stream), ``bipgait replay``.
 """
 from __future__ import annotations
 
 import math
+import re
 import shutil
+import subprocess
 import threading
 import time
 from pathlib import Path
@@ -29,7 +41,7 @@ NAME = "bipgait_walk"
 VENV_BIN = Path(__file__).resolve().parents[2] / ".venv" / "bin"
 NS = f"/{NAME}"
 RATE = 200.0
-STOP_TIMEOUT_S = 12.0
+SOLVE_TIMEOUT_S = 8.0
 MIN_SPEED = 0.4
 
 
@@ -86,6 +98,10 @@ class Client:
         from bipgait_interfaces.srv import SetSpeed
         return self.call(SetSpeed, f"{NS}/set_speed", SetSpeed.Request(speed=float(speed)), timeout)
 
+    def last_state(self):
+        with self.lock:
+            return self.states[-1][1] if self.states else None
+
     def close(self):
         self.executor.shutdown(timeout_sec=2.0)
         self.node.destroy_node()
@@ -102,10 +118,20 @@ def wait_for(predicate, timeout, what):
         time.sleep(0.02)
 
 
+def _stop_and_wait_for_rest(client, out, key, bags, n_bags):
+    """~/set_speed 0 while walking; returns when the walk is at rest and recorded."""
+    t_call = time.monotonic()
+    out[key] = client.set_speed(0.0, timeout=60.0)
+    out[f"{key}_answer_s"] = time.monotonic() - t_call
+    assert out[key].accepted, out[key].reason
+    wait_for(lambda: (m := client.last_state()) is not None and m.state == "idle", 30.0, "the walk at rest")
+    wait_for(lambda: len(list(bags.glob("walk_*"))) >= n_bags, 60.0, "the walk's bag")
+
+
 @pytest.fixture(scope="module")
-def walked(request, walk_steps, walk_dirs, ros_env, test_tmp_dir, ros_node):
+def walked(request, ros_env, test_tmp_dir, ros_node):
     """Runs the scenario once; returns everything the tests check."""
-    from std_srvs.srv import Trigger
+    from geometry_msgs.msg import Twist
 
     from bipgait_interfaces.srv import GetGait
 
@@ -113,19 +139,24 @@ def walked(request, walk_steps, walk_dirs, ros_env, test_tmp_dir, ros_node):
     bags = test_tmp_dir / "walk_bags"
     shutil.rmtree(bags, ignore_errors=True)
     proc = conftest.start_node(ros_env, test_tmp_dir, NAME, [
-        "-p", f"cache_dir:={walk_dirs[0]}", "-p", f"formulation:={walk_dirs[1].formulation}",
-        "-p", f"bag_dir:={bags}", "-p", f"walk_solve_timeout_s:={STOP_TIMEOUT_S}",
+        "-p", f"cache_dir:={test_tmp_dir / 'walk_cache'}", "-p", f"bag_dir:={bags}",
+        "-p", f"walk_solve_timeout_s:={SOLVE_TIMEOUT_S}",
         # prewarm the transitions from 0.4 m/s to its neighbours in range: 0.5 only
         "-p", "walk_prewarm_speeds:=[0.4]", "-p", f"min_speed:={MIN_SPEED}",
         "-p", f"stream_rate_hz:={RATE}"])
+    # the test's own packaged steps, read while the node starts (both take seconds)
+    request.getfixturevalue("walked_steps")
     client = Client()
     out = {"proc": proc, "bags": bags}
     try:
+        # walk 1: a GetGait stream taken over, 0.4 -> 0.5 m/s, then stopped through the node
         r = client.call(GetGait, f"{NS}/get_gait", GetGait.Request(speed=0.4), timeout=300.0)
         assert r.success, r.message
         wait_for(lambda: len(client.js) > RATE, 30.0, "the 0.4 m/s stream")
+        # the prewarmed transition ready (its worker's start-up and NLP build: seconds)
+        wait_for(lambda: "prewarm transition 0.40 -> 0.50 m/s: ready" in proc.output(), 120.0, "the prewarm")
         t_call = time.monotonic()
-        out["to_05"] = client.set_speed(0.5, timeout=300.0)
+        out["to_05"] = client.set_speed(0.5, timeout=120.0)
         out["to_05_answer_s"] = time.monotonic() - t_call
         start = stamp_ns(out["to_05"].start_stamp)
         wait_for(lambda: client.js and stamp_ns(client.js[-1][1].header.stamp) >= start + 2.0e9, 60.0,
@@ -133,13 +164,11 @@ def walked(request, walk_steps, walk_dirs, ros_env, test_tmp_dir, ros_node):
         first = next(t for t, m in client.js if stamp_ns(m.header.stamp) >= start)
         out["first_sample_s"] = first - t_call
         # the command line's SetSpeed call: 0.5 m/s is walked already
-        import subprocess
         out["cli"] = subprocess.run([str(VENV_BIN / "bipgait"), "speed", "--speed", "0.5", "--service",
                                      f"{NS}/set_speed", "--timeout", "60"], env=ros_env, stdin=subprocess.DEVNULL,
                                     capture_output=True, text=True, timeout=120)
         # refusals while walking
         out["refused"] = {v: client.set_speed(v, 20.0) for v in (math.nan, 3.0, -0.5, 0.3)}
-        from geometry_msgs.msg import Twist
         n_states = len(client.states)
         twist = Twist()
         twist.linear.x, twist.angular.z = 0.6, 0.3
@@ -151,13 +180,23 @@ def walked(request, walk_steps, walk_dirs, ros_env, test_tmp_dir, ros_node):
         client.cmd_vel.publish(twist)
         wait_for(lambda: any("finite" in m.event for _, m in client.states[n_states:]), 20.0,
                  "the NaN cmd_vel refusal")
-        # a stop whose step is not solved within walk_solve_timeout_s
+        _stop_and_wait_for_rest(client, out, "stop_1", bags, 1)
+        with client.lock:
+            out["n_js_1"] = len(client.js)
+        # walk 2: from rest, the start step into 0.4 m/s, a few cycles, the stop
+        time.sleep(0.5)
         t_call = time.monotonic()
-        out["stop"] = client.set_speed(0.0, timeout=STOP_TIMEOUT_S + 60.0)
-        out["stop_answer_s"] = time.monotonic() - t_call
-        time.sleep(1.5)
-        out["trigger"] = client.call(Trigger, f"{NS}/stop_stream", Trigger.Request())
-        wait_for(lambda: list(bags.glob("walk_*")), 60.0, "the walk's bag")
+        out["start"] = client.set_speed(0.4, timeout=120.0)
+        out["start_answer_s"] = time.monotonic() - t_call
+        assert out["start"].accepted, out["start"].reason
+        start = stamp_ns(out["start"].start_stamp)
+        wait_for(lambda: client.js and stamp_ns(client.js[-1][1].header.stamp) >= start + 2.0e9, 60.0,
+                 "2 s of the walk from rest")
+        _stop_and_wait_for_rest(client, out, "stop_2", bags, 2)
+        # at rest: a speed whose steps are not solved in time
+        t_call = time.monotonic()
+        out["too_fast"] = client.set_speed(1.7, timeout=SOLVE_TIMEOUT_S + 60.0)
+        out["too_fast_answer_s"] = time.monotonic() - t_call
         time.sleep(0.5)
         with client.lock:
             out["js"] = [m for _, m in client.js]
@@ -169,17 +208,42 @@ def walked(request, walk_steps, walk_dirs, ros_env, test_tmp_dir, ros_node):
         proc.stop()
 
 
-def ros_steps(walk_steps):
-    """The ROS quantities of the 0.4, 0.5 m/s cycles and the transition (both parities)."""
-    from bipgait_ros.export import ros_convention as rc
+@pytest.fixture(scope="module")
+def walked_steps(packaged_step, walk_planner):
+    """The steps the node walks, from the packaged steps: cycles 0.4 and 0.5 m/s, the
+    transitions 0.4 <-> 0.5 m/s, the start into and the stop from 0.4 m/s."""
     from bipgait_ros.gait.steps import Step
 
-    a, b, transition = walk_steps
-    return [rc.ros_step_period(s, k) for s in (Step.from_cycle(a), Step.from_cycle(b), transition) for k in (0, 1)]
+    return {"cycle_0.4": Step.from_cycle(walk_planner.cycle(0.4)), "cycle_0.5": Step.from_cycle(walk_planner.cycle(0.5)),
+            "up": packaged_step("transition", 0.4, 0.5), "down": packaged_step("transition", 0.5, 0.4),
+            "start": packaged_step("start", 0.0, 0.4), "stop": packaged_step("stop", 0.4, 0.0)}
 
 
-def test_set_speed_is_answered_with_the_transition_and_when_it_starts(walked, walk_steps):
-    assert "prewarm transition 0.40 -> 0.50 m/s: ready" in walked["proc"].output()
+def ros_parts(walked_steps):
+    """The ROS quantities of every step walked, both parities."""
+    from bipgait_ros.export import ros_convention as rc
+
+    return [rc.ros_step_period(s, k) for s in walked_steps.values() for k in (0, 1)]
+
+
+def split_walks(walked, msgs):
+    """(walk 1's messages, walk 2's) by the stamp at which walk 2 starts."""
+    start = stamp_ns(walked["start"].start_stamp)
+    first = [m for m in msgs if stamp_ns(m.header.stamp) < start]
+    return first, [m for m in msgs if stamp_ns(m.header.stamp) >= start]
+
+
+def test_the_node_solves_nothing_every_step_is_a_packaged_one(walked):
+    log = walked["proc"].output()
+    assert "prewarm transition 0.40 -> 0.50 m/s: ready" in log
+    for label in ("transition 0.400 -> 0.500", "transition 0.500 -> 0.400", "stop 0.400 -> 0.000",
+                  "start 0.000 -> 0.400"):
+        assert f"[walk steps] {label} m/s: stored step" in log, label
+    solved = re.findall(r"\[walk steps\] (?:transition|start|stop) [\d.]+ -> [\d.]+ m/s \(from .*", log)
+    assert solved == [], solved
+
+
+def test_set_speed_is_answered_with_the_transition_and_when_it_starts(walked, walked_steps):
     r = walked["to_05"]
     assert r.accepted, r.reason
     assert r.speed == pytest.approx(0.5) and r.start_step > 0 and r.start_time > 0
@@ -187,63 +251,133 @@ def test_set_speed_is_answered_with_the_transition_and_when_it_starts(walked, wa
     planned = {p.index: p for p in r.planned_steps}
     first = planned[r.start_step]
     assert (first.kind, first.from_speed, first.to_speed, first.committed) == ("transition", 0.4, 0.5, True)
-    assert first.duration == pytest.approx(walk_steps[2].step_time)
+    assert first.duration == pytest.approx(walked_steps["up"].step_time)
     assert first.start_time == pytest.approx(r.start_time)
     assert planned[r.start_step + 1].kind == "cycle" and planned[r.start_step + 1].to_speed == 0.5
-    print(f"set_speed 0.4 -> 0.5 (transition stored on disk, prewarmed): answered in {walked['to_05_answer_s']:.2f} s, "
+    print(f"set_speed 0.4 -> 0.5 (packaged transition, prewarmed): answered in {walked['to_05_answer_s']:.2f} s, "
           f"first sample of the transition received {walked['first_sample_s']:.2f} s after the call")
 
 
-def test_stream_is_continuous_across_the_takeover_and_the_transition(walked, walk_steps):
-    js = walked["js"]
-    stamps = np.array([stamp_ns(m.header.stamp) for m in js])
-    assert np.all(np.diff(stamps) > 0), "stamps must strictly increase"
-    start = stamp_ns(walked["to_05"].start_stamp)
-    assert stamps[0] < start - 1e9 and stamps[-1] > start + 2e9  # before and after the change
-    dt = np.diff(stamps) * 1e-9
-    assert np.all(np.abs(dt * RATE - np.round(dt * RATE)) < 1e-6)  # on the tick grid
-    pos = np.array([m.position for m in js])
-    vel = np.array([m.velocity for m in js])
-    eff = np.array([m.effort for m in js])
-    parts = ros_steps(walk_steps)
+def test_stream_is_continuous_across_every_junction(walked, walked_steps):
+    """Both walks: the takeover, the transitions up and down, the start and the stops."""
+    parts = ros_parts(walked_steps)
     acc = max(np.abs(p.acceleration).max() for p in parts)
     d_eff = max((np.abs(np.diff(p.effort, axis=0)) / np.diff(p.t)[:, None]).max() for p in parts)
-    h = dt[:, None]
-    assert np.all(np.abs(np.diff(pos, axis=0)) <= h * np.maximum(np.abs(vel[1:]), np.abs(vel[:-1])) + 0.5 * acc * h**2)
-    assert np.all(np.abs(np.diff(vel, axis=0)) <= acc * h * 1.01)
-    assert np.all(np.abs(np.diff(eff, axis=0)) <= d_eff * h * 1.01)
+    walk_1, walk_2 = split_walks(walked, walked["js"])
+    assert len(walk_1) == walked["n_js_1"] and len(walk_2) > 2 * RATE
+    for js in (walk_1, walk_2):
+        stamps = np.array([stamp_ns(m.header.stamp) for m in js])
+        assert np.all(np.diff(stamps) > 0), "stamps must strictly increase"
+        dt = np.diff(stamps) * 1e-9
+        assert np.all(np.abs(dt * RATE - np.round(dt * RATE)) < 1e-6)  # on the tick grid
+        pos = np.array([m.position for m in js])
+        vel = np.array([m.velocity for m in js])
+        eff = np.array([m.effort for m in js])
+        h = dt[:, None]
+        assert np.all(np.abs(np.diff(pos, axis=0)) <= h * np.maximum(np.abs(vel[1:]), np.abs(vel[:-1]))
+                      + 0.5 * acc * h**2)
+        assert np.all(np.abs(np.diff(vel, axis=0)) <= acc * h * 1.01)
+        assert np.all(np.abs(np.diff(eff, axis=0)) <= d_eff * h * 1.01)
+    # walk 1 runs from the looped 0.4 m/s stream past the 0.4 -> 0.5 change to its stop
+    start = stamp_ns(walked["to_05"].start_stamp)
+    assert stamp_ns(walk_1[0].header.stamp) < start - 1e9 < start + 2e9 < stamp_ns(walk_1[-1].header.stamp)
 
 
-def test_odometry_is_continuous_and_advances_by_each_steps_length(walked, walk_steps):
-    odom = walked["odom"]
-    stamps = np.array([stamp_ns(m.header.stamp) for m in odom])
-    assert np.all(np.diff(stamps) > 0)
-    x = np.array([m.pose.pose.position.x for m in odom])
-    z = np.array([m.pose.pose.position.z for m in odom])
-    parts = ros_steps(walk_steps)
+def test_odometry_is_continuous_in_both_walks(walked, walked_steps):
+    parts = ros_parts(walked_steps)
     vmax = max(np.abs(p.base_rate[:, :2]).max() for p in parts)
     amax = max(np.abs(p.base_accel[:, :2]).max() for p in parts)
-    h = np.diff(stamps) * 1e-9
-    for coord in (x, z):
-        assert np.all(np.abs(np.diff(coord)) <= vmax * h + 0.5 * amax * h**2)
-    assert np.all(np.diff(x) > 0)  # the hip walks forward throughout
-    # over the whole record the base advanced by the lengths of the steps walked
-    assert x[-1] - x[0] > 2.0 * walk_steps[0].cycle.step_length
+    walk_1, walk_2 = split_walks(walked, walked["odom"])
+    for odom in (walk_1, walk_2):
+        stamps = np.array([stamp_ns(m.header.stamp) for m in odom])
+        assert np.all(np.diff(stamps) > 0)
+        h = np.diff(stamps) * 1e-9
+        for coord in ([m.pose.pose.position.x for m in odom], [m.pose.pose.position.z for m in odom]):
+            assert np.all(np.abs(np.diff(coord)) <= vmax * h + 0.5 * amax * h**2)
+    # walk 1 advanced by more than its steps before the change
+    x = [m.pose.pose.position.x for m in walk_1]
+    assert x[-1] - x[0] > 2.0 * walked_steps["cycle_0.4"].step_length
 
 
-def test_walk_state_reports_phases_steps_and_the_planned_transition(walked, walk_steps):
+def test_a_stop_commanded_while_walking_steps_down_and_ends_at_rest(walked, walked_steps):
+    from bipgait_ros.export import ros_convention as rc
+
+    r = walked["stop_1"]
+    assert r.accepted and r.speed == 0.0 and r.start_step > walked["to_05"].start_step, r.reason
+    planned = {p.index: p for p in r.planned_steps}
+    route = [planned[k] for k in sorted(planned) if k >= r.start_step]
+    assert [(p.kind, p.from_speed, p.to_speed) for p in route] == [("transition", 0.5, 0.4), ("stop", 0.4, 0.0)]
+    assert route[1].duration == pytest.approx(walked_steps["stop"].step_time)
+    walk_1, _ = split_walks(walked, walked["js"])
+    end_ns = stamp_ns(r.start_stamp) + int(round((route[0].duration + route[1].duration) * 1e9))
+    # the stream ran to the stop's end and no further, coming to rest there: the last
+    # sample (within half a tick of the end) moves no faster than the stop's accelerations allow
+    left = (end_ns - stamp_ns(walk_1[-1].header.stamp)) * 1e-9
+    assert abs(left) <= 0.5 / RATE + 1e-6
+    acc = max(np.abs(rc.ros_step_period(walked_steps["stop"], k).acceleration).max() for k in (0, 1))
+    assert np.abs(walk_1[-1].velocity).max() <= acc * abs(left) + 1e-9
+    states_1 = [m for m in walked["states"] if stamp_ns(m.stamp) < stamp_ns(walked["start"].start_stamp)]
+    switches = [m for m in states_1 if m.phase]
+    assert any(m.state == "stop_step" and m.step_kind == "stop" and m.step_index == r.start_step + 1 for m in switches)
+    at_rest = [m for m in states_1 if m.state == "idle" and stamp_ns(m.stamp) > stamp_ns(r.start_stamp)]
+    assert at_rest and (at_rest[0].current_speed, at_rest[0].target_speed) == (0.0, 0.0)
+    assert "ended with its stop step" in at_rest[0].event
+    print(f"set_speed 0 at 0.5 m/s: answered in {walked['stop_1_answer_s']:.2f} s")
+
+
+def test_a_walk_from_rest_starts_with_the_start_step_and_is_the_walk_of_its_steps(walked, walked_steps):
+    """The second walk, sample for sample: the start step from the rest stance, the 0.4 m/s
+    cycles, the stop step (the test's own walk of the same packaged steps)."""
+    from bipgait_ros.export import ros_convention as rc
+    from bipgait_ros.gait.walk import Walk
+
+    r = walked["start"]
+    assert (r.speed, r.start_step, r.start_time) == (pytest.approx(0.4), 0, 0.0), r.reason
+    assert [(p.kind, p.from_speed, p.to_speed) for p in r.planned_steps[:2]] == [("start", 0.0, 0.4),
+                                                                                ("cycle", 0.4, 0.4)]
+    stop = walked["stop_2"]
+    assert stop.accepted and stop.start_step >= 2, stop.reason
+    walk = Walk()
+    walk.extend([walked_steps["start"]] + [walked_steps["cycle_0.4"]] * (stop.start_step - 1) + [walked_steps["stop"]])
+    reference = rc.ros_period_from_walk(walk.steps, walk.x_offsets)
+    t0 = stamp_ns(r.start_stamp)
+    _, js = split_walks(walked, walked["js"])
+    _, odom = split_walks(walked, walked["odom"])
+    assert stamp_ns(js[0].header.stamp) == t0  # the walk's first sample: the rest stance
+    assert np.abs(js[0].velocity).max() < 1e-9
+    assert np.abs(rc.sample(reference, [walk.duration], loop=False).velocity).max() < 1e-9  # at rest at its end
+    times = np.array([(stamp_ns(m.header.stamp) - t0) * 1e-9 for m in js])
+    assert times[-1] == pytest.approx(walk.duration, abs=0.5 / RATE + 1e-6)  # to the stop's end
+    expected = rc.sample(reference, times, loop=False)
+    # the node's cycles are its GaitService's, equal to the test's to the step store's
+    # 1e-9 on the boundary states (both from the seed table); torques to 1e-6 N m
+    for name, atol in (("position", 1e-9), ("velocity", 1e-9), ("effort", 1e-6)):
+        np.testing.assert_allclose([getattr(m, name) for m in js], getattr(expected, name), rtol=0, atol=atol,
+                                   err_msg=name)
+    x = np.array([m.pose.pose.position.x for m in odom])
+    np.testing.assert_allclose(x, rc.sample(reference, times[: len(x)], loop=False).base_pose[:, 0], atol=1e-9)
+    states_2 = [m for m in walked["states"] if stamp_ns(m.stamp) >= t0]
+    switches = [m for m in states_2 if m.phase]
+    assert (switches[0].state, switches[0].step_kind, switches[0].step_index) == ("start_step", "start", 0)
+    assert [m.state for m in switches if m.step_index == stop.start_step][0] == "stop_step"
+    assert any(m.state == "walking" for m in switches)
+    assert [m.step_index for m in switches] == sorted(m.step_index for m in switches)
+    assert [m for m in states_2 if m.state == "idle"][-1].current_speed == 0.0
+    print(f"set_speed 0.4 from rest: answered in {walked['start_answer_s']:.2f} s; set_speed 0 at 0.4 m/s: "
+          f"{walked['stop_2_answer_s']:.2f} s")
+
+
+def test_walk_state_reports_phases_steps_and_the_planned_transition(walked, walked_steps):
     states = walked["states"]
     r = walked["to_05"]
     switches = [m for m in states if m.phase]
     assert {m.phase for m in switches} == {"DS", "SS"}
     assert any(m.step_kind == "transition" and m.step_index == r.start_step and
-               m.current_speed == pytest.approx(walk_steps[2].speed) for m in switches)
+               m.current_speed == pytest.approx(walked_steps["up"].speed) for m in switches)
     assert any(m.step_kind == "cycle" and m.step_index > r.start_step and m.current_speed == pytest.approx(0.5, abs=1e-3)
                for m in switches)
-    indices = [m.step_index for m in switches]
-    assert indices == sorted(indices)  # steps only go forward
     stamps = [stamp_ns(m.stamp) for m in switches]
-    assert stamps == sorted(stamps)
+    assert stamps == sorted(stamps), [(m.stamp, m.state, m.step_index, m.phase, m.event) for m in switches]
     planned = [m for m in states if any(p.kind == "transition" and p.index == r.start_step for p in m.planned_steps)]
     assert planned and planned[0].target_speed == pytest.approx(0.5)
 
@@ -258,45 +392,41 @@ def test_bad_speeds_and_sideways_cmd_vel_are_refused_with_what_is_valid(walked):
     assert "cmd_vel refused" in walked["proc"].output()
 
 
-def test_a_stop_that_cannot_be_solved_in_time_keeps_the_current_gait(walked):
-    r = walked["stop"]
+def test_a_speed_whose_steps_are_not_solved_in_time_is_refused_and_the_node_stays_at_rest(walked):
+    r = walked["too_fast"]
     assert not r.accepted
-    assert "keeping 0.50 m/s" in r.reason and f"not solved within {STOP_TIMEOUT_S:g} s" in r.reason
-    assert walked["stop_answer_s"] >= STOP_TIMEOUT_S - 0.5
-    # after the answer the stream still walks 0.5 m/s cycles
-    last = [m for m in walked["states"] if m.phase][-1]
-    assert last.step_kind == "cycle" and last.current_speed == pytest.approx(0.5, abs=1e-3)
+    assert "keeping 0.00 m/s" in r.reason and f"not solved within {SOLVE_TIMEOUT_S:g} s" in r.reason
+    assert walked["too_fast_answer_s"] >= SOLVE_TIMEOUT_S - 0.5
+    assert walked["states"][-1].state == "idle" and walked["states"][-1].current_speed == 0.0
 
 
-def test_the_walk_bag_reads_back_with_rosbags_and_equals_the_stream(walked):
+def test_the_walk_bags_read_back_with_rosbags_and_equal_the_stream(walked):
     from rosbags.highlevel import AnyReader
 
-    (bag,) = list(walked["bags"].glob("walk_*"))
-    with AnyReader([bag]) as reader:
-        conns = [c for c in reader.connections if c.topic == f"{NS}/joint_states"]
-        recorded = {}
-        for c, ts, raw in reader.messages(connections=conns):
-            m = reader.deserialize(raw, c.msgtype)
-            assert ts == stamp_ns(m.header.stamp)
-            recorded[ts] = (np.array(m.position), np.array(m.velocity), np.array(m.effort))
+    recorded = {}
+    bags = sorted(walked["bags"].glob("walk_*"))
+    assert len(bags) == 2  # walks that ended at rest are recorded without ~/stop_stream
+    for bag in bags:
+        with AnyReader([bag]) as reader:
+            conns = [c for c in reader.connections if c.topic == f"{NS}/joint_states"]
+            for c, ts, raw in reader.messages(connections=conns):
+                m = reader.deserialize(raw, c.msgtype)
+                assert ts == stamp_ns(m.header.stamp) and ts not in recorded
+                recorded[ts] = (np.array(m.position), np.array(m.velocity), np.array(m.effort))
     streamed = {stamp_ns(m.header.stamp): (np.array(m.position), np.array(m.velocity), np.array(m.effort))
                 for m in walked["js"]}
-    common = sorted(set(recorded) & set(streamed))
-    # every sample streamed is in the bag (the bag runs from the walk's time 0, before the
-    # takeover, to the last sample streamed)
-    assert len(common) == len(streamed)
-    for ts in common:
-        for a, b in zip(recorded[ts], streamed[ts]):
+    # every sample streamed is in a bag (walk 1's runs from its time 0, before the takeover)
+    assert set(streamed) <= set(recorded)
+    for ts, values in streamed.items():
+        for a, b in zip(recorded[ts], values):
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
 
 
-def test_bipgait_replay_plays_the_walk_bag_back(walked, venv_bin, ros_env):
-    """`bipgait replay` republishes the walk bag on the node's topics, stamps as recorded
-    (run after the scenario's node has stopped, so the replay is the only publisher)."""
-    import subprocess
-
+def test_bipgait_replay_plays_a_walk_bag_back(walked, venv_bin, ros_env):
+    """`bipgait replay` republishes the first walk's bag on the node's topics, stamps as
+    recorded (run after the scenario's node has stopped, so the replay is the only publisher)."""
     walked["proc"].stop()
-    (bag,) = list(walked["bags"].glob("walk_*"))
+    bag = sorted(walked["bags"].glob("walk_*"))[0]
     client = Client("bipgait_walk_replay_client")
     try:
         time.sleep(1.0)
@@ -308,7 +438,8 @@ def test_bipgait_replay_plays_the_walk_bag_back(walked, venv_bin, ros_env):
             replayed = [stamp_ns(m.header.stamp) for _, m in client.js]
     finally:
         client.close()
-    streamed = {stamp_ns(m.header.stamp) for m in walked["js"]}
+    walk_1, _ = split_walks(walked, walked["js"])
+    streamed = {stamp_ns(m.header.stamp) for m in walk_1}
     assert len(replayed) > 0.9 * len(streamed) and streamed & set(replayed)
     assert np.all(np.diff(replayed) > 0)
 
