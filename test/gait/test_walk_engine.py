@@ -1,6 +1,7 @@
 """The walk engine's rules (gait/walk_engine.py) and the walk as a stream samples it
-(export/walk_stream.py), on real solved steps: the 0.4 and 0.5 m/s cycles and the
-transition between them (the session's ``walk_steps``, solved once).
+(export/walk_stream.py), on real verified steps: the 0.4 and 0.5 m/s cycles from the seed
+table, the transition between them and the start into 0.4 m/s (packaged steps, read, not
+solved: the session's ``walk_steps`` and ``packaged_step``).
 
 The step source here hands out those steps through futures the test completes, so that
 the timing rules (ready in time or not, failure, supersession, timeout) are exercised
@@ -192,17 +193,19 @@ def test_the_sampled_walk_is_continuous_and_equals_the_walk_export(steps):
     assert len(sampler.indices) == 20
 
 
-def test_from_rest_a_route_is_committed_when_solved_at_walk_time_zero(steps):
-    """Nothing streams at rest, so the first route goes in as soon as it is solved. (No
-    start step is solved here, 1138 iterations cold: a cycle stands in for it, which a
-    walk may begin with.)"""
+def test_from_rest_a_route_is_committed_when_solved_at_walk_time_zero(steps, packaged_step):
+    """Nothing streams at rest, so the first route (the start step, then its cycle) goes in
+    as soon as it is solved."""
     cycle_a = steps[0]
+    start = packaged_step("start", 0.0, 0.4)
     engine = WalkEngine(Source(), HORIZON)
     answer = engine.command(SpeedRequest(0.4))
     assert engine.state() == EngineState.IDLE and not engine.walk.steps
-    engine.source.asked[0][2].set_result(Route(0.0, 0.4, (cycle_a,), cycle_a))
+    engine.source.asked[0][2].set_result(Route(0.0, 0.4, (start,), cycle_a))
     response = answer.result(timeout=0)
     assert response.accepted and (response.start_step, response.start_time) == (0, 0.0)
-    assert engine.state(0.01) == EngineState.WALKING and engine.speed == 0.4
+    assert engine.state(0.01) == EngineState.START_STEP and engine.speed == 0.4
+    assert engine.state(start.step_time + 0.01) == EngineState.WALKING
     engine.advance(2.0)
     assert engine.duration >= 2.0 + HORIZON and engine.walk.verify()["passed"]
+    assert [s.kind for s in engine.walk.steps[:2]] == ["start", "cycle"]
