@@ -2,13 +2,14 @@
 new speed's first step, through a real node over loopback DDS. Not a test.
 
 A node of its own (fresh cache and bag directories, ``--formulation``, default the
-paper's: with the gait-quality defaults no transition was obtained, docs/WALKING.md)
-streams ``--from`` m/s (GetGait, looped); ``~/set_speed --to`` is then called and timed
-to its answer and to the first ``~/joint_states`` sample stamped at or after the answer's
-``start_stamp``. Repeated ``--repeats`` times (each repetition restarts the looped stream
-with GetGait ``--from``, which ends the walk): the first repetition solves the transition
-(nothing prewarmed: the cycles come from the node's GaitService, the transition from the
-walk worker's solve); the later ones find it in the worker's cache, which is what a
+node's default options, "quality") streams ``--from`` m/s (GetGait, looped);
+``~/set_speed --to`` is then called and timed to its answer and to the first
+``~/joint_states`` sample stamped at or after the answer's ``start_stamp``. Repeated
+``--repeats`` times (each repetition restarts the looped stream with GetGait ``--from``,
+which ends the walk): the first repetition gets the transition with nothing prewarmed
+(the cycles from the node's GaitService, the walk worker started and its NLP built; the
+transition itself read from the packaged steps with the default options, solved with
+``--formulation paper``); the later ones find it in the worker's cache, which is what a
 transition prewarmed at start-up (``walk_prewarm_speeds``) gives.
 
     .venv/bin/python benchmarks/bench_walk_node.py --repeats 6 --json benchmarks/results/walk_node.json
@@ -39,7 +40,7 @@ def main() -> int:
     ap.add_argument("--from", dest="v_from", type=float, default=0.4)
     ap.add_argument("--to", dest="v_to", type=float, default=0.5)
     ap.add_argument("--repeats", type=int, default=6)
-    ap.add_argument("--formulation", default="paper")
+    ap.add_argument("--formulation", default="quality")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
 

@@ -157,7 +157,11 @@ class WalkStepSource:
             out.set_result(route)
 
     def close(self) -> None:
-        self._threads.shutdown(wait=False, cancel_futures=True)
+        # The pool first: its worker dies with the thread that started it (PR_SET_PDEATHSIG,
+        # workers._exit_with_parent), often one of these threads; killed while idle it holds
+        # the pool's task-queue lock, and Pool.terminate() then waits for it forever (the
+        # node hung on shutdown after a benchmark's commands).
         with self._pool_lock:
             if self._pool is not None:
                 self._pool.terminate()
+        self._threads.shutdown(wait=False, cancel_futures=True)
