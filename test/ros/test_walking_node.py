@@ -417,20 +417,25 @@ def test_the_walk_bags_read_back_with_rosbags_and_equal_the_stream(walked):
                 for m in walked["js"]}
     # every sample streamed is in a bag (walk 1's runs from its time 0, before the takeover)
     assert set(streamed) <= set(recorded)
+    # positions and velocities to 1e-9; torques to 1e-6 N m: walk 1's looped GetGait part
+    # was streamed from the cycle's period (ros_period_from_cycle), its bag samples it from
+    # the cycle's steps (ros_step_period); their torques differed by up to 4.5e-8 N m
     for ts, values in streamed.items():
-        for a, b in zip(recorded[ts], values):
-            np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+        for a, b, atol in zip(recorded[ts], values, (1e-9, 1e-9, 1e-6)):
+            np.testing.assert_allclose(a, b, rtol=0, atol=atol)
 
 
 def test_bipgait_replay_plays_a_walk_bag_back(walked, venv_bin, ros_env):
     """`bipgait replay` republishes the first walk's bag on the node's topics, stamps as
-    recorded (run after the scenario's node has stopped, so the replay is the only publisher)."""
+    recorded (run after the scenario's node has stopped, so the replay is the only publisher;
+    3 s for discovery before its first message: with the default 1 s a run lost 44 % of it)."""
     walked["proc"].stop()
+    assert not walked["proc"].killed, "the node did not exit on SIGINT within 10 s"
     bag = sorted(walked["bags"].glob("walk_*"))[0]
     client = Client("bipgait_walk_replay_client")
     try:
-        time.sleep(1.0)
-        proc = subprocess.run([str(venv_bin / "bipgait"), "replay", str(bag), "--rate", "4"], env=ros_env,
+        proc = subprocess.run([str(venv_bin / "bipgait"), "replay", str(bag), "--rate", "4", "--delay", "3"],
+                              env=ros_env,
                               stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120)
         assert proc.returncode == 0, proc.stdout + proc.stderr
         time.sleep(1.0)
