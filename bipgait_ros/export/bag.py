@@ -365,6 +365,111 @@ def _dump_yaml(data) -> str:
     return yaml.safe_dump(data, default_flow_style=False, sort_keys=False)
 
 
+class BagWriter:
+    """A rosbag2 MCAP bag written as its samples come: ``<parent_dir>/<name>`` once
+    :meth:`close` d, until then a hidden, flock'ed ``.partial`` directory beside it
+    (:func:`remove_abandoned_bags` leaves it alone while its writer lives; a writer
+    killed mid-bag leaves an MCAP that :func:`recover_bag` reads).
+
+    Opening writes the latched topics (``trajectory_msg`` if given, robot_description,
+    /tf_static) at ``start_time_ns``; :meth:`write_samples` appends stream samples (joint
+    states, foot wrenches, odometry, /tf, every ``marker_stride``-th markers);
+    :meth:`close` writes the metadata (counts, times, ``custom_data``) and moves the bag
+    into place, :meth:`abort` removes it. One bag's messages in stamp order, one writer
+    thread.
+    """
+
+    def __init__(self, parent_dir: str | os.PathLike, name: str, *, robot: RobotParams, rate_hz: float,
+                 start_time_ns: int, namespace: str = DEFAULT_NAMESPACE, compress: bool = False,
+                 trajectory_msg: dict | None = None):
+        self.parent, self.name = Path(parent_dir), validate_bag_name(name)
+        if not self.parent.is_dir():
+            raise FileNotFoundError(f"bag parent directory {self.parent} does not exist")
+        _check_free(self.parent / name)
+        self.start_time_ns = int(start_time_ns)
+        if self.start_time_ns < 0:
+            raise ValueError("start_time_ns must be >= 0")
+        self.scene = Scene(robot)
+        self.topics = [
+            {"suffix": s, "name": topic_name(namespace, s), "type": TOPIC_TYPES[s],
+             "qos": topic_qos(s), "hash": type_description_hash(TOPIC_TYPES[s])}
+            for s in TOPIC_TYPES
+        ]
+        self._by_suffix = {tp["suffix"]: tp for tp in self.topics}
+        self.counts = {tp["name"]: 0 for tp in self.topics}
+        self.stride = marker_stride(rate_hz)
+        self.samples = 0
+        self.t_first = self.t_last = self.start_time_ns
+        self._tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=PARTIAL_SUFFIX, dir=self.parent))
+        self._lock = _hold(self._tmp)
+        self._file = None
+        try:
+            self._file = open(self._tmp / f"{name}_0.mcap", "wb")
+            self._writer = _BagWriter(self._file,
+                                      compression=CompressionType.ZSTD if compress else CompressionType.NONE)
+            self._schemas = {}
+            for tp in self.topics:
+                if tp["type"] not in self._schemas:
+                    self._schemas[tp["type"]] = self._writer.register_msgdef(tp["type"],
+                                                                             message_definition(tp["type"]))
+                self._writer.register_topic(tp["name"], self._schemas[tp["type"]],
+                                            {"offered_qos_profiles": _dump_yaml([tp["qos"]]),
+                                             "topic_type_hash": tp["hash"]})
+            if trajectory_msg is not None:
+                self.put("trajectory", trajectory_msg, self.start_time_ns)
+            self.put("robot_description", robot_description_msg(robot), self.start_time_ns)
+            self.put("/tf_static", self.scene.tf_static_msg(self.start_time_ns), self.start_time_ns)
+        except BaseException:
+            self.abort()
+            raise
+
+    def put(self, suffix: str, msg: dict, stamp: int) -> None:
+        """One message on topic ``suffix`` (its sequence number: the topic's count)."""
+        tp = self._by_suffix[suffix]
+        self._writer.write_message(tp["name"], self._schemas[tp["type"]], msg, log_time=stamp,
+                                   publish_time=stamp, sequence=self.counts[tp["name"]])
+        self.counts[tp["name"]] += 1
+        self.t_first, self.t_last = min(self.t_first, stamp), max(self.t_last, stamp)
+
+    def write_samples(self, stream: RosPeriod, stamps) -> None:
+        """Samples ``i`` of ``stream`` (a RosPeriod on the sample times) stamped ``stamps[i]``."""
+        for i, stamp in enumerate(stamps):
+            self.put("joint_states", joint_state_msg(stream, i, stamp), stamp)
+            self.put("l_foot_wrench", wrench_msg(stream, i, stamp, "l"), stamp)
+            self.put("r_foot_wrench", wrench_msg(stream, i, stamp, "r"), stamp)
+            self.put("base_odom", odometry_msg(stream, i, stamp), stamp)
+            self.put("/tf", self.scene.tf_msg(stream, i, stamp), stamp)
+            if self.samples % self.stride == 0:
+                self.put("markers", self.scene.markers_msg(stream, i, stamp), stamp)
+            self.samples += 1
+
+    def close(self, custom_data: dict | None = None, name: str | None = None) -> Path:
+        """Finish the bag, under ``name`` (default the name it was opened with); its path."""
+        name = validate_bag_name(name) if name is not None else self.name
+        try:
+            meta = _metadata(name, self.topics, self.counts, self.t_first, self.t_last, custom_data or {})
+            self._writer.add_metadata("rosbag2", {"serialized_metadata": _dump_yaml(meta)})
+            self._writer.finish()
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
+            if name != self.name:
+                os.rename(self._tmp / f"{self.name}_0.mcap", self._tmp / f"{name}_0.mcap")
+            _move_into_place(self._tmp, self.parent / name, meta)
+        except BaseException:
+            self.abort()
+            raise
+        finally:
+            os.close(self._lock)
+        return self.parent / name
+
+    def abort(self) -> None:
+        """Remove the unfinished bag."""
+        if self._file is not None and not self._file.closed:
+            self._file.close()
+        shutil.rmtree(self._tmp, ignore_errors=True)
+
+
 def write_gait_bag(
     period: RosPeriod,
     parent_dir: str | os.PathLike,
@@ -398,94 +503,32 @@ def write_gait_bag(
     Raises ValueError for a bad name or arguments, FileExistsError when the
     bag exists already; leaves nothing behind on failure.
     """
-    validate_bag_name(name)
     robot = robot if robot is not None else period.robot
     if robot is None:
         raise ValueError("the period carries no robot (make it with ros_period_from_cycle) "
                          "and none was given: robot_description, TF and markers need it")
-    scene = Scene(robot)
-    parent = Path(parent_dir)
-    if not parent.is_dir():
-        raise FileNotFoundError(f"bag parent directory {parent} does not exist")
-    final = parent / name
-    if final.exists() or final.is_symlink():
-        raise FileExistsError(f"bag {final} exists already; not overwriting")
-    if start_time_ns is None:
-        start_time_ns = time.time_ns()
-    start_time_ns = int(start_time_ns)
-    if start_time_ns < 0:
-        raise ValueError("start_time_ns must be >= 0")
-
+    start_time_ns = time.time_ns() if start_time_ns is None else int(start_time_ns)
     times = stream_times(period, rate_hz, n_periods, include_end=not loop)
     stream = sample(period, times, loop=loop)
     stamps = [start_time_ns + int(round(float(t) * 1e9)) for t in times]
-
-    topics = [
-        {"suffix": s, "name": topic_name(namespace, s), "type": TOPIC_TYPES[s],
-         "qos": topic_qos(s), "hash": type_description_hash(TOPIC_TYPES[s])}
-        for s in TOPIC_TYPES
-    ]
-    by_suffix = {tp["suffix"]: tp for tp in topics}
-    stride = marker_stride(rate_hz)
-    counts = {tp["name"]: (len(stamps) if tp["suffix"] in STREAM_TOPICS + SCENE_TOPICS else 1)
-              for tp in topics}
-    counts[by_suffix["markers"]["name"]] = len(range(0, len(stamps), stride))
-    t_first = min([start_time_ns] + stamps)
-    t_last = max([start_time_ns] + stamps)
-    meta = _metadata(
-        name, topics, counts, t_first, t_last,
-        {
-            "bipgait.generator": "bipgait_ros.export.bag",
-            "bipgait.speed_m_s": repr(period.speed),
-            "bipgait.step_length_m": repr(period.step_length),
-            "bipgait.step_time_s": repr(period.step_time),
-            "bipgait.stream_rate_hz": repr(float(rate_hz)),
-            "bipgait.n_periods": str(int(n_periods)),
-            **(custom_data or {}),
-        },
-    )
-
-    with _bag_dir(parent, name, meta) as tmp:
-        mcap_path = tmp / f"{name}_0.mcap"
-        with open(mcap_path, "wb") as f:
-            writer = _BagWriter(
-                f, compression=CompressionType.ZSTD if compress else CompressionType.NONE
-            )
-            schemas = {}
-            for tp in topics:
-                if tp["type"] not in schemas:
-                    schemas[tp["type"]] = writer.register_msgdef(
-                        tp["type"], message_definition(tp["type"])
-                    )
-                writer.register_topic(
-                    tp["name"], schemas[tp["type"]],
-                    {"offered_qos_profiles": _dump_yaml([tp["qos"]]),
-                     "topic_type_hash": tp["hash"]},
-                )
-
-            def put(suffix: str, msg: dict, stamp: int, seq: int) -> None:
-                tp = by_suffix[suffix]
-                writer.write_message(tp["name"], schemas[tp["type"]], msg,
-                                     log_time=stamp, publish_time=stamp, sequence=seq)
-
-            put("trajectory", joint_trajectory_msg(trajectory if trajectory is not None
-                                                   else period, stamp_ns=start_time_ns),
-                start_time_ns, 0)
-            put("robot_description", robot_description_msg(robot), start_time_ns, 0)
-            put("/tf_static", scene.tf_static_msg(start_time_ns), start_time_ns, 0)
-            for i, stamp in enumerate(stamps):
-                put("joint_states", joint_state_msg(stream, i, stamp), stamp, i)
-                put("l_foot_wrench", wrench_msg(stream, i, stamp, "l"), stamp, i)
-                put("r_foot_wrench", wrench_msg(stream, i, stamp, "r"), stamp, i)
-                put("base_odom", odometry_msg(stream, i, stamp), stamp, i)
-                put("/tf", scene.tf_msg(stream, i, stamp), stamp, i)
-                if i % stride == 0:
-                    put("markers", scene.markers_msg(stream, i, stamp), stamp, i // stride)
-            writer.add_metadata("rosbag2", {"serialized_metadata": _dump_yaml(meta)})
-            writer.finish()
-            f.flush()
-            os.fsync(f.fileno())
-    return final
+    bag = BagWriter(parent_dir, name, robot=robot, rate_hz=rate_hz, start_time_ns=start_time_ns,
+                    namespace=namespace, compress=compress,
+                    trajectory_msg=joint_trajectory_msg(trajectory if trajectory is not None else period,
+                                                        stamp_ns=start_time_ns))
+    try:
+        bag.write_samples(stream, stamps)
+    except BaseException:
+        bag.abort()
+        raise
+    return bag.close({
+        "bipgait.generator": "bipgait_ros.export.bag",
+        "bipgait.speed_m_s": repr(period.speed),
+        "bipgait.step_length_m": repr(period.step_length),
+        "bipgait.step_time_s": repr(period.step_time),
+        "bipgait.stream_rate_hz": repr(float(rate_hz)),
+        "bipgait.n_periods": str(int(n_periods)),
+        **(custom_data or {}),
+    })
 
 
 @contextmanager
@@ -494,26 +537,35 @@ def _bag_dir(parent: Path, name: str, meta: dict):
     (flock'ed, so :func:`remove_abandoned_bags` leaves a live writer alone) for the
     MCAP file; then writes metadata.yaml, fsyncs and renames it into place. On any
     failure the temporary directory is removed and nothing exists under the name."""
-    final = parent / name
     tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", suffix=PARTIAL_SUFFIX, dir=parent))
     lock = _hold(tmp)
     try:
         yield tmp
-        with open(tmp / "metadata.yaml", "w", encoding="utf-8") as f:
-            f.write(_dump_yaml({"rosbag2_bagfile_information": meta}))
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o755)
-        _fsync_path(tmp)
-        if final.exists() or final.is_symlink():
-            raise FileExistsError(f"bag {final} appeared while writing; not overwriting")
-        os.rename(tmp, final)
+        _move_into_place(tmp, parent / name, meta)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     finally:
         os.close(lock)
-    _fsync_path(parent)
+
+
+def _check_free(final: Path) -> None:
+    if final.exists() or final.is_symlink():
+        raise FileExistsError(f"bag {final} exists already; not overwriting")
+
+
+def _move_into_place(tmp: Path, final: Path, meta: dict) -> None:
+    """Write ``tmp``'s metadata.yaml, fsync, rename it to ``final`` (atomic)."""
+    with open(tmp / "metadata.yaml", "w", encoding="utf-8") as f:
+        f.write(_dump_yaml({"rosbag2_bagfile_information": meta}))
+        f.flush()
+        os.fsync(f.fileno())
+    os.chmod(tmp, 0o755)
+    _fsync_path(tmp)
+    if final.exists() or final.is_symlink():
+        raise FileExistsError(f"bag {final} appeared while writing; not overwriting")
+    os.rename(tmp, final)
+    _fsync_path(final.parent)
 
 
 # --------------------------------------------------------------------------- left-overs

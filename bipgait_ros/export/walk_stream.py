@@ -19,6 +19,7 @@ from dataclasses import replace
 import numpy as np
 
 from bipgait_ros.export import ros_convention as rc
+from bipgait_ros.export.bag import BagWriter
 
 
 class WalkSampler:
@@ -99,17 +100,49 @@ class _Finished:
         return self.steps, self.starts
 
 
-def recorded_walk(steps, starts, end_time: float, rate_hz: float) -> rc.RosPeriod:
-    """The walk as streamed at ``rate_hz`` from walk time 0 to ``end_time`` (a sample at
-    each k / rate, and at ``end_time``), sampled exactly as :class:`WalkSampler` samples
-    it (same step conversion, same times), as a RosPeriod on those times: what the node
-    records in a walk's bag (``write_gait_bag(loop=False)`` at the same rate takes these
-    samples as they are). ``starts``: the steps' start times as the engine has them."""
-    k_end = int(np.floor(end_time * rate_hz + 1e-6))
-    times = np.arange(k_end + 1, dtype=float) / rate_hz
-    if end_time - times[-1] > 1e-9:
-        times = np.append(times, end_time)
-    batch = WalkSampler(_Finished(steps, starts)).sample(times)
-    distance = float(sum(s.step_length for s in steps))
-    return replace(batch, step_time=0.5 * float(times[-1]), step_length=distance / len(steps),
-                   speed=distance / float(times[-1]))
+class WalkRecording:
+    """A walk's bag written while the walk streams (a 50-minute walk's bag took 9 minutes
+    when written at its end, blocking the node's shutdown).
+
+    :meth:`write` appends the samples at walk times k / ``rate_hz`` up to ``until`` (a
+    stream time already published), sampled exactly as the stream's :class:`WalkSampler`
+    samples them (same step conversion, same times) and stamped ``stamp0_ns`` + walk time; :meth:`close` writes the rest up to the last sample streamed and the metadata,
+    and moves the bag into place under its final name. Until then the bag is a hidden
+    ``.partial`` directory (``export.bag.BagWriter``). A walk has no JointTrajectory (its
+    stream latches none): the bag holds none."""
+
+    def __init__(self, parent_dir, name: str, *, robot, rate_hz: float, stamp0_ns: int, namespace: str):
+        self.rate_hz, self.stamp0_ns = float(rate_hz), int(stamp0_ns)
+        self.bag = BagWriter(parent_dir, name, robot=robot, rate_hz=rate_hz, start_time_ns=stamp0_ns,
+                             namespace=namespace)
+        self._sampler = WalkSampler(_Finished([], []))
+        self.k = 0  # the next sample to write
+
+    def write(self, steps, starts, until: float) -> None:
+        """Samples k / rate <= ``until`` not written yet, of the committed ``steps``."""
+        k_end = int(np.floor(until * self.rate_hz + 1e-6))
+        if k_end < self.k:
+            return
+        times = np.arange(self.k, k_end + 1, dtype=float) / self.rate_hz
+        self._sampler.engine = _Finished(steps, starts)
+        batch = self._sampler.sample(times)
+        self.bag.write_samples(batch, [self.stamp0_ns + int(round(float(t) * 1e9)) for t in times])
+        self.k = k_end + 1
+
+    def close(self, steps, starts, t_last: float, name: str, custom_data: dict):
+        """Write up to ``t_last`` (the last sample streamed), finish as ``name``; its path."""
+        self.write(steps, starts, t_last)
+        t_end = (self.k - 1) / self.rate_hz
+        distance = float(sum(s.step_length for s in steps))
+        return self.bag.close({
+            "bipgait.generator": "bipgait_ros.export.walk_stream",
+            "bipgait.speed_m_s": repr(distance / t_end if t_end > 0 else 0.0),
+            "bipgait.step_length_m": repr(distance / len(steps)),
+            "bipgait.step_time_s": repr(0.5 * t_end),  # RosPeriod's convention: the walk is one period
+            "bipgait.stream_rate_hz": repr(self.rate_hz),
+            "bipgait.n_periods": "1",
+            **custom_data,
+        }, name=name)
+
+    def abort(self) -> None:
+        self.bag.abort()

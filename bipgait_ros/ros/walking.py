@@ -13,10 +13,12 @@ routes solved in a worker process) and :class:`~bipgait_ros.export.walk_stream.W
 * a speed from rest waits for its start step, then starts a stream of the new walk;
 * ``~/walk_state`` at every step and phase switch of the stream (from the stream
   thread, with the stamp of the sample) and at every change of plan;
-* a walk that stops streaming (replaced by a GetGait stream, ``~/stop_stream``, ended at
-  rest, node shut down) is recorded as a rosbag2 bag ``<bag_dir>/walk_<UTC>_<steps>``
-  of the walk up to the last sample streamed, stamped as streamed
-  (``export.bag.write_gait_bag(loop=False)``), which ``bipgait replay`` plays.
+* every walk streamed is recorded while it streams, as a rosbag2 bag
+  ``<bag_dir>/walk_<UTC>_<N>_<steps>steps`` of the walk from its time 0 up to the last
+  sample streamed, stamped as streamed (``export.walk_stream.WalkRecording``: the
+  samples written in a thread of their own at every step and phase switch, the bag
+  finished when the walk stops streaming: replaced by a GetGait stream,
+  ``~/stop_stream``, ended at rest, node shut down), which ``bipgait replay`` plays.
 """
 from __future__ import annotations
 
@@ -33,8 +35,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from bipgait_interfaces.msg import PlannedStep as PlannedStepMsg
 from bipgait_interfaces.msg import WalkState
 from bipgait_interfaces.srv import SetSpeed
-from bipgait_ros.export.bag import write_gait_bag
-from bipgait_ros.export.walk_stream import WalkSampler, recorded_walk
+from bipgait_ros.export.walk_stream import WalkRecording, WalkSampler
 from bipgait_ros.gait.cycle import DOUBLE_SUPPORT
 from bipgait_ros.gait.walk_engine import SpeedRequest, WalkEngine
 from bipgait_ros.ros.client import SERVICE_QOS
@@ -77,6 +78,8 @@ class WalkInterface:
         self.sampler: WalkSampler | None = None
         self._lock = threading.RLock()
         self._jobs = ThreadPoolExecutor(1, thread_name_prefix="bipgait-walk-jobs")
+        self._bag_jobs = ThreadPoolExecutor(1, thread_name_prefix="bipgait-walk-bag")  # in stream order
+        self._recordings: dict = {}  # walk sampler -> its WalkRecording (bag thread only)
         self.bags: list[str] = []
         self._recorded = 0
         self._streamed = None     # the engine's walk the stream plays (once its stream has begun)
@@ -128,6 +131,7 @@ class WalkInterface:
             self.engine.reset(f"not taken over: {exc}")
         else:
             self._streaming(self.engine.walk)
+            self._begin_recording(sampler)
 
     def _new_sampler(self) -> WalkSampler:
         self.sampler = WalkSampler(self.engine, key=("walk", time.monotonic_ns()))
@@ -183,8 +187,9 @@ class WalkInterface:
         with self._lock:
             if self.sampler is not None or not self.engine.walk.steps or self.engine.time > 0.0:
                 return  # streaming already, or not a fresh walk from rest
-            self.streamer.walk(lambda t, streamed: (self._new_sampler(), 0.0))
+            sampler = self.streamer.walk(lambda t, streamed: (self._new_sampler(), 0.0))
             self._streaming(self.engine.walk)
+            self._begin_recording(sampler)
 
     def _streaming(self, walk) -> None:
         """The stream now plays ``walk`` (its stamp origin is set): release the answers
@@ -234,18 +239,20 @@ class WalkInterface:
         """Stream thread: a step or phase switch was just published."""
         if sampler is not self.sampler:
             return
+        self._bag_jobs.submit(self._write, sampler, *sampler.engine.snapshot(), t)
         self.publish_state(row=row, t=t, stamp_ns=stamp_ns)
 
     # ----------------------------------------------------------------- recording
+    def _begin_recording(self, sampler) -> None:
+        """A walk stream began: open its bag (the stamps: the stream's at walk time 0)."""
+        self._bag_jobs.submit(self._open, sampler, self.streamer.stamp_origin_ns, self.streamer.rate_hz)
+
     def _on_walk_end(self, sampler, t_last: float, stamp0_ns: int) -> None:
-        """Stream thread: ``sampler``'s walk stops streaming: record it, and forget it
-        unless it ended at rest."""
+        """Stream thread: ``sampler``'s walk stops streaming: finish its bag, and forget
+        the walk unless it ended at rest."""
         steps, starts = sampler.engine.snapshot() if sampler is self.sampler else ([], [])
-        if not steps:
-            return
-        k_last = max(i for i, s in enumerate(starts) if s <= t_last)
-        self._jobs.submit(self._record, steps[: k_last + 1], starts[: k_last + 1], t_last, stamp0_ns,
-                          self.streamer.rate_hz)
+        k_last = max((i for i, s in enumerate(starts) if s <= t_last), default=-1)
+        self._bag_jobs.submit(self._finish, sampler, steps[: k_last + 1], starts[: k_last + 1], t_last)
         if sampler is self.sampler:
             self.sampler = None
             if not self.engine.ended:  # now, before a command can begin a new walk
@@ -256,20 +263,41 @@ class WalkInterface:
                 self.publish_state(event=f"at rest: the walk of {len(steps)} steps ended with its stop step",
                                    t=t, stamp_ns=stamp0_ns + int(round(t * 1e9)))
 
-    def _record(self, steps, starts, t_last: float, stamp0_ns: int, rate_hz: float) -> str:
-        settings = self.node.settings
-        bag_dir = settings.resolved_bag_dir()
+    # the bag thread: a walk's recording, in stream order
+    def _open(self, sampler, stamp0_ns: int, rate_hz: float) -> None:
+        steps, _ = sampler.engine.snapshot()
         now = time.time()
-        self._recorded += 1  # walks can end within one millisecond (a restart right after a start)
-        name = (time.strftime("walk_%Y%m%dT%H%M%S", time.gmtime(now)) + f"{int(now * 1000) % 1000:03d}"
-                f"_{self._recorded}_{len(steps)}steps")
+        self._recorded += 1  # walks can start within one millisecond of each other
+        name = time.strftime("walk_%Y%m%dT%H%M%S", time.gmtime(now)) + f"{int(now * 1000) % 1000:03d}_{self._recorded}"
         try:
+            bag_dir = self.node.settings.resolved_bag_dir()
             bag_dir.mkdir(parents=True, exist_ok=True)
-            period = recorded_walk(steps, starts, t_last, rate_hz)
-            path = write_gait_bag(period, bag_dir, name, rate_hz=rate_hz, start_time_ns=stamp0_ns, loop=False,
-                                  namespace=self.node.get_fully_qualified_name(),
-                                  custom_data={"bipgait.walk_steps": str(len(steps)),
-                                               "bipgait.walk_kinds": " ".join(s.kind for s in steps)})
+            self._recordings[sampler] = (name, WalkRecording(bag_dir, name, robot=steps[0].robot, rate_hz=rate_hz,
+                                                             stamp0_ns=stamp0_ns,
+                                                             namespace=self.node.get_fully_qualified_name()))
+        except (OSError, ValueError) as exc:
+            self.node.get_logger().error(f"the walk will not be recorded: {exc}")
+
+    def _write(self, sampler, steps, starts, until: float) -> None:
+        if sampler not in self._recordings:
+            return
+        try:
+            self._recordings[sampler][1].write(steps, starts, until)
+        except (OSError, ValueError) as exc:
+            self.node.get_logger().error(f"recording the walk stopped: {exc}")
+            self._recordings.pop(sampler)[1].abort()
+
+    def _finish(self, sampler, steps, starts, t_last: float) -> str:
+        name, recording = self._recordings.pop(sampler, (None, None))
+        if recording is None:
+            return ""
+        if not steps:
+            recording.abort()  # a walk the engine forgot before its stream ended
+            return ""
+        try:
+            path = recording.close(steps, starts, t_last, f"{name}_{len(steps)}steps",
+                                   {"bipgait.walk_steps": str(len(steps)),
+                                    "bipgait.walk_kinds": " ".join(s.kind for s in steps)})
         except (OSError, ValueError) as exc:
             self.node.get_logger().error(f"the walk of {len(steps)} steps was not recorded: {exc}")
             return ""
@@ -297,5 +325,6 @@ class WalkInterface:
     def close(self) -> None:
         self.streamer.on_walk_event = None
         self._jobs.shutdown(wait=True)
+        self._bag_jobs.shutdown(wait=True)  # the last walk's bag finished
         self.source.close()
 

@@ -118,6 +118,12 @@ def wait_for(predicate, timeout, what):
         time.sleep(0.02)
 
 
+def partial_bag_size(bags):
+    """(names of the finished walk bags, bytes of the walk bag being written)."""
+    (mcap,) = list(bags.glob(".walk_*.partial/*.mcap"))
+    return sorted(p.name for p in bags.glob("walk_*")), mcap.stat().st_size
+
+
 def _stop_and_wait_for_rest(client, out, key, bags, n_bags):
     """~/set_speed 0 while walking; returns when the walk is at rest and recorded."""
     t_call = time.monotonic()
@@ -163,6 +169,10 @@ def walked(request, ros_env, test_tmp_dir, ros_node):
                  "2 s of the new speed")
         first = next(t for t, m in client.js if stamp_ns(m.header.stamp) >= start)
         out["first_sample_s"] = first - t_call
+        # the walk's bag is being written while it streams
+        out["partial"] = [partial_bag_size(bags)]
+        time.sleep(1.0)
+        out["partial"].append(partial_bag_size(bags))
         # the command line's SetSpeed call: 0.5 m/s is walked already
         out["cli"] = subprocess.run([str(VENV_BIN / "bipgait"), "speed", "--speed", "0.5", "--service",
                                      f"{NS}/set_speed", "--timeout", "60"], env=ros_env, stdin=subprocess.DEVNULL,
@@ -400,6 +410,13 @@ def test_a_speed_whose_steps_are_not_solved_in_time_is_refused_and_the_node_stay
     assert walked["states"][-1].state == "idle" and walked["states"][-1].current_speed == 0.0
 
 
+def test_the_walk_bag_is_written_while_walking(walked):
+    (done_0, size_0), (done_1, size_1) = walked["partial"]
+    assert done_0 == done_1 == []  # walk 1 not finished yet
+    assert 0 < size_0 < size_1  # its samples appended as they are streamed
+    assert not list(walked["bags"].glob(".walk_*.partial"))  # both bags finished and moved into place
+
+
 def test_the_walk_bags_read_back_with_rosbags_and_equal_the_stream(walked):
     from rosbags.highlevel import AnyReader
 
@@ -426,15 +443,16 @@ def test_the_walk_bags_read_back_with_rosbags_and_equal_the_stream(walked):
 
 
 def test_bipgait_replay_plays_a_walk_bag_back(walked, venv_bin, ros_env):
-    """`bipgait replay` republishes the first walk's bag on the node's topics, stamps as
-    recorded (run after the scenario's node has stopped, so the replay is the only publisher;
-    3 s for discovery before its first message: with the default 1 s a run lost 44 % of it)."""
+    """`bipgait replay` republishes the second walk's bag (the short one: at 4x a 43 s bag
+    outran this client, which got 38 % of it) at 2x on the node's topics, stamps as recorded
+    (run after the scenario's node has stopped, so the replay is the only publisher; 3 s
+    for discovery before its first message: with the default 1 s a run lost 44 % of it)."""
     walked["proc"].stop()
     assert not walked["proc"].killed, "the node did not exit on SIGINT within 10 s"
-    bag = sorted(walked["bags"].glob("walk_*"))[0]
+    bag = sorted(walked["bags"].glob("walk_*"))[-1]
     client = Client("bipgait_walk_replay_client")
     try:
-        proc = subprocess.run([str(venv_bin / "bipgait"), "replay", str(bag), "--rate", "4", "--delay", "3"],
+        proc = subprocess.run([str(venv_bin / "bipgait"), "replay", str(bag), "--rate", "2", "--delay", "3"],
                               env=ros_env,
                               stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120)
         assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -443,8 +461,8 @@ def test_bipgait_replay_plays_a_walk_bag_back(walked, venv_bin, ros_env):
             replayed = [stamp_ns(m.header.stamp) for _, m in client.js]
     finally:
         client.close()
-    walk_1, _ = split_walks(walked, walked["js"])
-    streamed = {stamp_ns(m.header.stamp) for m in walk_1}
+    _, walk_2 = split_walks(walked, walked["js"])
+    streamed = {stamp_ns(m.header.stamp) for m in walk_2}
     assert len(replayed) > 0.9 * len(streamed) and streamed & set(replayed)
     assert np.all(np.diff(replayed) > 0)
 
