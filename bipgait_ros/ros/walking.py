@@ -37,7 +37,7 @@ from bipgait_interfaces.msg import WalkState
 from bipgait_interfaces.srv import SetSpeed
 from bipgait_ros.export.walk_stream import WalkRecording, WalkSampler
 from bipgait_ros.gait.cycle import DOUBLE_SUPPORT
-from bipgait_ros.gait.walk_engine import SpeedRequest, WalkEngine
+from bipgait_ros.gait.walk_engine import EngineState, SpeedRequest, WalkEngine
 from bipgait_ros.ros.client import SERVICE_QOS
 from bipgait_ros.ros.streamer import StreamGait
 from bipgait_ros.service.walk_steps import WalkStepSource
@@ -214,11 +214,15 @@ class WalkInterface:
                       stamp_ns: int | None = None) -> None:
         engine = self.engine
         streaming = self.streamer.current is not None  # a walk, or the looped gait it continues
+        # a change of plan with nothing streamed: at rest, whatever the walk about to start
+        # (its first sample's switch follows, stamped by the stream)
+        at_rest = t is None and not streaming
         if t is None:  # a change of plan: describe the stream's present (the engine runs a batch ahead)
             t = self.streamer.stream_time if streaming else engine.time
-        k = engine.step_index(t)
+        k = -1 if at_rest else engine.step_index(t)
         steps, starts = engine.snapshot()
-        msg = WalkState(state=engine.state(t).value, current_speed=engine.current_speed(t),
+        msg = WalkState(state=EngineState.IDLE.value if at_rest else engine.state(t).value,
+                        current_speed=0.0 if at_rest else engine.current_speed(t),
                         target_speed=float(engine.target), step_index=k if 0 <= k < len(steps) else -1,
                         walk_time=float(t), event=event or engine.last_event)
         if 0 <= k < len(steps):
