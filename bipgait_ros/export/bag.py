@@ -368,8 +368,8 @@ def _dump_yaml(data) -> str:
 class BagWriter:
     """A rosbag2 MCAP bag written as its samples come: ``<parent_dir>/<name>`` once
     :meth:`close` d, until then a hidden, flock'ed ``.partial`` directory beside it
-    (:func:`remove_abandoned_bags` leaves it alone while its writer lives; a writer
-    killed mid-bag leaves an MCAP that :func:`recover_bag` reads).
+    (:func:`remove_abandoned_bags` leaves it alone while its writer lives and removes it
+    after; a writer killed mid-bag leaves an MCAP that :func:`recover_bag` reads).
 
     Opening writes the latched topics (``trajectory_msg`` if given, robot_description,
     /tf_static) at ``start_time_ns``; :meth:`write_samples` appends stream samples (joint
