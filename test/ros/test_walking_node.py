@@ -118,12 +118,6 @@ def wait_for(predicate, timeout, what):
         time.sleep(0.02)
 
 
-def partial_bag_size(bags):
-    """(names of the finished walk bags, bytes of the walk bag being written)."""
-    (mcap,) = list(bags.glob(".walk_*.partial/*.mcap"))
-    return sorted(p.name for p in bags.glob("walk_*")), mcap.stat().st_size
-
-
 def _stop_and_wait_for_rest(client, out, key, bags, n_bags):
     """~/set_speed 0 while walking; returns when the walk is at rest and recorded."""
     t_call = time.monotonic()
@@ -169,10 +163,12 @@ def walked(request, ros_env, test_tmp_dir, ros_node):
                  "2 s of the new speed")
         first = next(t for t, m in client.js if stamp_ns(m.header.stamp) >= start)
         out["first_sample_s"] = first - t_call
-        # the walk's bag is being written while it streams
-        out["partial"] = [partial_bag_size(bags)]
-        time.sleep(1.0)
-        out["partial"].append(partial_bag_size(bags))
+        # the walk's bag is being written while it streams: a copy of it as it is now
+        (partial,) = list(bags.glob(".walk_*.partial/*.mcap"))
+        out["finished_then"] = sorted(p.name for p in bags.glob("walk_*"))
+        with client.lock:
+            out["streamed_then"] = stamp_ns(client.js[-1][1].header.stamp)
+        out["partial"] = shutil.copy(partial, test_tmp_dir / "walk_partial_copy.mcap")
         # the command line's SetSpeed call: 0.5 m/s is walked already
         out["cli"] = subprocess.run([str(VENV_BIN / "bipgait"), "speed", "--speed", "0.5", "--service",
                                      f"{NS}/set_speed", "--timeout", "60"], env=ros_env, stdin=subprocess.DEVNULL,
@@ -410,10 +406,18 @@ def test_a_speed_whose_steps_are_not_solved_in_time_is_refused_and_the_node_stay
     assert walked["states"][-1].state == "idle" and walked["states"][-1].current_speed == 0.0
 
 
-def test_the_walk_bag_is_written_while_walking(walked):
-    (done_0, size_0), (done_1, size_1) = walked["partial"]
-    assert done_0 == done_1 == []  # walk 1 not finished yet
-    assert 0 < size_0 < size_1  # its samples appended as they are streamed
+def test_the_walk_bag_is_written_while_walking(walked, test_tmp_dir):
+    """Mid-walk, walk 1's unfinished bag (copied then) already holds its samples streamed
+    so far but for the MCAP writer's open chunk (read back with recover_bag)."""
+    from bipgait_ros.export.bag import read_bag, recover_bag
+
+    assert walked["finished_then"] == []  # no walk finished yet
+    out, _, damage = recover_bag(walked["partial"], test_tmp_dir / "walk_partial_recovered")
+    assert "no footer" in damage  # unfinished
+    stamps = [m.log_time_ns for m in read_bag(out) if m.topic == f"{NS}/joint_states"]
+    assert len(stamps) > RATE and max(stamps) <= walked["streamed_then"]
+    walk_1, _ = split_walks(walked, walked["js"])
+    assert set(stamps) <= {stamp_ns(m.header.stamp) for m in walk_1}
     assert not list(walked["bags"].glob(".walk_*.partial"))  # both bags finished and moved into place
 
 
