@@ -21,8 +21,9 @@ Checked: every junction of the stream (stamps strictly increasing on the tick gr
 joint position, velocity and effort changes between samples within what the walked
 steps' own velocities, accelerations and torque rates allow, continuous odometry), the
 second walk sample for sample against the test's own walk of the same packaged steps,
-``~/walk_state`` (phases, steps, start_step/walking/stop_step, idle at rest), both bags
-(read with rosbags, equal to the stream), ``bipgait replay``.
+``~/walk_state`` (phases, steps, start_step/walking/stop_step, idle at rest), walk 1's
+bag already on disk while it walks (a copy read back with recover_bag), both bags (read
+with rosbags, equal to the stream), ``bipgait replay``, the node's exit on SIGINT.
 """
 from __future__ import annotations
 
