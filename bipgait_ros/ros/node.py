@@ -51,6 +51,10 @@ NODE_NAME = "bipgait"
 EXECUTOR_THREADS = 8
 """Executor threads. No callback waits for a solve (they await it, see GaitNode._until),
 so these only serialise answers concurrently."""
+SWITCH_INTERVAL_S = 0.001
+"""Python's thread switch interval in the node (default 5 ms): a tick of the stream thread
+needs the interpreter several times; with the walk bag written meanwhile, 5 ms each
+made the stream's p99 lateness 16 ms, 7 ms with 1 ms (bench_walk_stream_timing.py)."""
 FEEDBACK_PERIOD_S = 0.5
 
 PARAMETER_HELP = {
@@ -309,6 +313,9 @@ class GaitNode(Node):
 def main(args=None) -> int:
     """Console script ``bipgait_node``. Exits 0 on SIGINT/SIGTERM, 2 on bad settings."""
     rclpy.init(args=args)  # keeps rclpy's own SIGINT/SIGTERM handlers
+    # the stream thread waits for the interpreter at most this long while another thread
+    # (the walk bag's writer) runs Python (docs/WALKING.md, bench_walk_stream_timing.py)
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     node = None
     executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
     try:
