@@ -23,6 +23,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -54,6 +55,64 @@ def call(node, client, request, timeout=600.0):
 
 def stamp_ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+@contextmanager
+def walk_bench_node(prefix: str, clock, extra_args=()):
+    """A ``bipgait_node`` of its own (fresh cache and bag directories under a new temporary
+    folder, ``extra_args`` after them) and a client rclpy node spinning in a thread that
+    records ``(clock(), header stamp ns)`` of each ``/bipgait/joint_states`` sample.
+    Yields (client node, received list, its lock, the folder); stops both after."""
+    import threading
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    work = Path(tempfile.mkdtemp(prefix=prefix))
+    log = open(work / "node.log", "wb")
+    node_proc = subprocess.Popen(
+        [str(VENV_BIN / "bipgait_node"), "--ros-args", "--params-file", str(REPO / "config" / "bipgait_node.yaml"),
+         "-p", f"cache_dir:={work / 'cache'}", "-p", f"bag_dir:={work / 'bags'}", *extra_args],
+        stdout=log, stderr=subprocess.STDOUT)
+    rclpy.init()
+    node = Node(prefix.strip("_"))
+    received: list[tuple[float, int]] = []
+    lock = threading.Lock()
+
+    def got(msg):
+        with lock:
+            received.append((clock(), stamp_ns(msg.header.stamp)))
+
+    node.create_subscription(JointState, "/bipgait/joint_states", got,
+                             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    threading.Thread(target=executor.spin, daemon=True).start()
+    try:
+        yield node, received, lock, work
+    finally:
+        executor.shutdown(timeout_sec=2.0)
+        node.destroy_node()
+        rclpy.try_shutdown()
+        node_proc.send_signal(signal.SIGINT)
+        node_proc.wait(timeout=60)
+
+
+def report(result: dict, json_path: Path | None, load: list, hide=()) -> None:
+    """Print ``result`` (but the keys in ``hide``) with date, machine and the load averages
+    seen, and write it all to ``json_path`` if given."""
+    import datetime
+    import platform
+
+    result = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+              "machine": f"{platform.machine()}, {os.cpu_count()} cores (shared)", "load_average_1min": load,
+              **result}
+    print(json.dumps({k: v for k, v in result.items() if k not in hide}, indent=1))
+    if json_path:
+        json_path.write_text(json.dumps(result, indent=1) + "\n")
 
 
 def call_spun(node, srv_type, name, request, timeout: float, poll_s: float = 0.005):

@@ -14,15 +14,16 @@ write rate), the close (metadata, fsync, rename) and the bag's size.
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
 import os
-import platform
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_node import report  # noqa: E402
 
 
 def main() -> int:
@@ -64,18 +65,11 @@ def main() -> int:
     samples = recording.k
     write_cpu = float(np.sum(chunks)) + close_cpu
     size = sum(f.stat().st_size for f in path.iterdir())
-    result = {
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores (shared)", "load_average_1min": load,
-        "walk_s": args.seconds, "rate_hz": args.rate, "steps": len(steps), "samples": samples,
-        "chunks": len(chunks), "write_cpu_s": write_cpu, "samples_per_cpu_s": samples / write_cpu,
-        "core_share_while_walking": args.rate / (samples / write_cpu),
-        "longest_chunk_cpu_s": float(np.max(chunks)), "median_chunk_cpu_s": float(np.median(chunks)),
-        "close_wall_s": close_wall, "bag_bytes": size,
-    }
-    print(json.dumps(result, indent=1))
-    if args.json:
-        args.json.write_text(json.dumps(result, indent=1) + "\n")
+    report({"walk_s": args.seconds, "rate_hz": args.rate, "steps": len(steps), "samples": samples,
+            "chunks": len(chunks), "write_cpu_s": write_cpu, "samples_per_cpu_s": samples / write_cpu,
+            "core_share_while_walking": args.rate / (samples / write_cpu),
+            "longest_chunk_cpu_s": float(np.max(chunks)), "median_chunk_cpu_s": float(np.median(chunks)),
+            "close_wall_s": close_wall, "bag_bytes": size}, args.json, load)
     return 0
 
 

@@ -17,22 +17,15 @@ transition prewarmed at start-up (``walk_prewarm_speeds``) gives.
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
 import os
-import platform
-import signal
 import statistics
-import subprocess
 import sys
-import tempfile
-import threading
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault("ROS_DOMAIN_ID", "161")
-from bench_node import REPO, VENV_BIN, call_spun, stamp_ns  # noqa: E402 - importing it confines DDS to loopback
+from bench_node import call_spun, report, stamp_ns, walk_bench_node  # noqa: E402 - importing it confines DDS to loopback
 
 
 def main() -> int:
@@ -44,82 +37,50 @@ def main() -> int:
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
 
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
-
     from bipgait_interfaces.srv import GetGait, SetSpeed
 
-    work = Path(tempfile.mkdtemp(prefix="bench_walk_node_"))
-    log = open(work / "node.log", "wb")
-    node_proc = subprocess.Popen(
-        [str(VENV_BIN / "bipgait_node"), "--ros-args", "--params-file", str(REPO / "config" / "bipgait_node.yaml"),
-         "-p", f"cache_dir:={work / 'cache'}", "-p", f"bag_dir:={work / 'bags'}",
-         "-p", f"formulation:={args.formulation}"], stdout=log, stderr=subprocess.STDOUT)
-    rclpy.init()
-    node = Node("bench_walk_node")
-    received: list[tuple[float, int]] = []
-    lock = threading.Lock()
+    with walk_bench_node("bench_walk_node_", time.monotonic,
+                         ["-p", f"formulation:={args.formulation}"]) as (node, received, lock, _):
+        runs, load = measure(args, node, received, lock, GetGait, SetSpeed)
+    cached = [r["first_sample_s"] for r in runs[1:] if r["accepted"]]
+    report({"from": args.v_from, "to": args.v_to, "formulation": args.formulation, "runs": runs,
+            "uncached_first_sample_s": runs[0].get("first_sample_s"),
+            "cached_first_sample_median_s": statistics.median(cached) if cached else None},
+           args.json, load, hide=("runs",))
+    return 0
 
-    def got(msg):
-        with lock:
-            received.append((time.monotonic(), stamp_ns(msg.header.stamp)))
 
-    node.create_subscription(JointState, "/bipgait/joint_states", got,
-                             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    threading.Thread(target=executor.spin, daemon=True).start()
-
+def measure(args, node, received, lock, GetGait, SetSpeed):
+    """The repetitions: (runs, load averages seen)."""
     def call(srv_type, name, request, timeout=1800.0):
         return call_spun(node, srv_type, name, request, timeout, 0.005)
 
     runs = []
     load = [os.getloadavg()[0]]
-    try:
-        for rep in range(args.repeats):
-            r = call(GetGait, "/bipgait/get_gait", GetGait.Request(speed=args.v_from))
-            assert r.success, r.message
-            time.sleep(1.5)
-            t0 = time.monotonic()
-            s = call(SetSpeed, "/bipgait/set_speed", SetSpeed.Request(speed=args.v_to))
-            t_answer = time.monotonic() - t0
-            if not s.accepted:
-                runs.append({"repeat": rep, "accepted": False, "reason": s.reason, "answer_s": t_answer})
-                print(runs[-1], flush=True)
-                continue
-            start = stamp_ns(s.start_stamp)
-            while True:
-                with lock:
-                    first = next((t for t, st in received if st >= start), None)
-                if first is not None:
-                    break
-                time.sleep(0.005)
-            runs.append({"repeat": rep, "accepted": True, "answer_s": t_answer, "first_sample_s": first - t0,
-                         "start_step": s.start_step, "start_time": s.start_time,
-                         "kinds": [p.kind for p in s.planned_steps if p.index >= s.start_step]})
+    for rep in range(args.repeats):
+        r = call(GetGait, "/bipgait/get_gait", GetGait.Request(speed=args.v_from))
+        assert r.success, r.message
+        time.sleep(1.5)
+        t0 = time.monotonic()
+        s = call(SetSpeed, "/bipgait/set_speed", SetSpeed.Request(speed=args.v_to))
+        t_answer = time.monotonic() - t0
+        if not s.accepted:
+            runs.append({"repeat": rep, "accepted": False, "reason": s.reason, "answer_s": t_answer})
             print(runs[-1], flush=True)
-            load.append(os.getloadavg()[0])
-    finally:
-        executor.shutdown(timeout_sec=2.0)
-        node.destroy_node()
-        rclpy.try_shutdown()
-        node_proc.send_signal(signal.SIGINT)
-        node_proc.wait(timeout=60)
-    cached = [r["first_sample_s"] for r in runs[1:] if r["accepted"]]
-    result = {
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores (shared)", "load_average_1min": load,
-        "from": args.v_from, "to": args.v_to, "formulation": args.formulation, "runs": runs,
-        "uncached_first_sample_s": runs[0].get("first_sample_s"),
-        "cached_first_sample_median_s": statistics.median(cached) if cached else None,
-    }
-    print(json.dumps({k: v for k, v in result.items() if k != "runs"}, indent=1))
-    if args.json:
-        args.json.write_text(json.dumps(result, indent=1) + "\n")
-    return 0
+            continue
+        start = stamp_ns(s.start_stamp)
+        while True:
+            with lock:
+                first = next((t for t, st in received if st >= start), None)
+            if first is not None:
+                break
+            time.sleep(0.005)
+        runs.append({"repeat": rep, "accepted": True, "answer_s": t_answer, "first_sample_s": first - t0,
+                     "start_step": s.start_step, "start_time": s.start_time,
+                     "kinds": [p.kind for p in s.planned_steps if p.index >= s.start_step]})
+        print(runs[-1], flush=True)
+        load.append(os.getloadavg()[0])
+    return runs, load
 
 
 if __name__ == "__main__":

@@ -16,15 +16,8 @@ the whole looped stream before it, reported apart).
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
 import os
-import platform
-import signal
-import subprocess
 import sys
-import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -32,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault("ROS_DOMAIN_ID", "123")
-from bench_node import REPO, VENV_BIN, call_spun, stamp_ns  # noqa: E402 - importing it confines DDS to loopback
+from bench_node import call_spun, report, walk_bench_node  # noqa: E402 - importing it confines DDS to loopback
 
 
 def figures(rows) -> dict:
@@ -50,36 +43,10 @@ def main() -> int:
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
 
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
-
     from bipgait_interfaces.srv import GetGait, SetSpeed
 
-    work = Path(tempfile.mkdtemp(prefix="bench_walk_stream_timing_"))
-    log = open(work / "node.log", "wb")
-    node_proc = subprocess.Popen(
-        [str(VENV_BIN / "bipgait_node"), "--ros-args", "--params-file", str(REPO / "config" / "bipgait_node.yaml"),
-         "-p", f"cache_dir:={work / 'cache'}", "-p", f"bag_dir:={work / 'bags'}"], stdout=log,
-        stderr=subprocess.STDOUT)
-    rclpy.init()
-    node = Node("bench_walk_stream_timing")
-    received: list[tuple[float, int]] = []
-    lock = threading.Lock()
-
-    def got(msg):
-        with lock:
-            received.append((time.time(), stamp_ns(msg.header.stamp)))
-
-    node.create_subscription(JointState, "/bipgait/joint_states", got,
-                             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    threading.Thread(target=executor.spin, daemon=True).start()
-    load = [os.getloadavg()[0]]
-    try:
+    with walk_bench_node("bench_walk_stream_timing_", time.time) as (node, received, lock, work):
+        load = [os.getloadavg()[0]]
         assert call_spun(node, GetGait, "/bipgait/get_gait", GetGait.Request(speed=0.4), 600.0).success
         t_loop = time.time()
         time.sleep(args.seconds)
@@ -89,30 +56,17 @@ def main() -> int:
         time.sleep(args.seconds)
         t_end = time.time()
         load.append(os.getloadavg()[0])
-    finally:
-        executor.shutdown(timeout_sec=2.0)
-        node.destroy_node()
-        rclpy.try_shutdown()
-        node_proc.send_signal(signal.SIGINT)
-        node_proc.wait(timeout=60)
     with lock:
         rows = list(received)
 
     def part(t0, t1):
         return [(a, s) for a, s in rows if t0 <= a < t1]
 
-    result = {
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores (shared)", "load_average_1min": load,
-        "seconds": args.seconds, "settle_s": args.settle,
-        "looped_gait_no_bag": figures(part(t_loop + args.settle, t_walk)),
-        "walk_takeover_first_s": figures(part(t_walk, t_walk + args.settle)),
-        "walk_bag_written": figures(part(t_walk + args.settle, t_end)),
-        "bags": sorted(p.name for p in (work / "bags").glob("walk_*")),
-    }
-    print(json.dumps(result, indent=1))
-    if args.json:
-        args.json.write_text(json.dumps(result, indent=1) + "\n")
+    report({"seconds": args.seconds, "settle_s": args.settle,
+            "looped_gait_no_bag": figures(part(t_loop + args.settle, t_walk)),
+            "walk_takeover_first_s": figures(part(t_walk, t_walk + args.settle)),
+            "walk_bag_written": figures(part(t_walk + args.settle, t_end)),
+            "bags": sorted(p.name for p in (work / "bags").glob("walk_*"))}, args.json, load)
     return 0
 
 
