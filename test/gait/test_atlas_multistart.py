@@ -56,7 +56,10 @@ def test_atlas_writes_its_plot(atlas):
 
 
 def test_multistart_keeps_the_best_verified_start_and_reports_the_spread(tmp_path):
-    proc = _bipgait("solve", "--speed", "1.3", "--multistart", "--out", str(tmp_path))
+    # The paper's formulation at coarse knots: the search's bookkeeping is under test, and
+    # six cold starts with the gait-quality defaults took 130 s at load 3-5.
+    proc = _bipgait("solve", "--speed", "1.3", "--multistart", "--formulation", "paper",
+                    "--knots-ds", "4", "--knots-ss", "6", "--out", str(tmp_path))
     assert proc.returncode == 0, proc.stderr
     gait = json.loads((tmp_path / "gait.json").read_text())
     ms = gait["multistart"]
