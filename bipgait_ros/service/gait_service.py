@@ -506,7 +506,7 @@ class GaitService:
     def _store_solved(self, flight: _Flight, result) -> GaitAnswer:
         key = flight.key
         start = result.solution.initial_guess
-        if start.startswith("seed table"):  # the table was nearer than the cached neighbour
+        if not start.startswith("warm start from"):  # the table's entry or the cold guess won
             flight.warm_from = None
         entry = self._make_entry(key, result.solution, result.cycle, warm_from=flight.warm_from)
         notes = []
@@ -527,8 +527,10 @@ class GaitService:
         settings = self.settings
         self._ensure_bag(entry, settings)
         rep = result.solution.report
+        failed = len(result.solution.notes.get("attempts", [])) - 1
         how = (f"warm-started from {fmt_speed(flight.warm_from)} m/s" if flight.warm_from is not None
-               else f"warm-started from the {start}" if start.startswith("seed table") else "cold start")
+               else f"warm-started from the {start.split(' after ')[0]}" if start.startswith("seed table")
+               else "cold start") + (f", after {failed} warm starts that did not converge" if failed > 0 else "")
         msg = (f"solved {fmt_speed(key.speed)} m/s ({how}): {rep.name.upper()} {rep.status}, "
                f"{rep.iterations} iterations, {rep.solve_time_s:.2f} s; verified on the 1 kHz grid")
         self._log(logging.INFO, f"{msg}; cache {entry.cache_path or '-'}; bag {entry.bag_path or '-'}")
