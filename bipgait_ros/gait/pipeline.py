@@ -12,8 +12,8 @@ from typing import Callable
 from bipgait_ros.gait.cycle import GaitCycle
 from bipgait_ros.gait.guess import GuessShape
 from bipgait_ros.gait.seeds import SeedTable
-from bipgait_ros.gait.solve import (Budget, GaitSolution, GaitSolver, Progress, SolveCancelled,
-                                   WarmSettings)
+from bipgait_ros.gait.solve import (WARM_PRIMAL_DUAL, Budget, GaitSolution, GaitSolver, Progress,
+                                   SolveCancelled, WarmSettings)
 from bipgait_ros.gait.verify import sample_and_verify
 
 WARM_SETTINGS = WarmSettings("primal-dual, pushes 1e-6", push=1e-6)
@@ -60,11 +60,11 @@ class Attempt:
     budget: Budget | None = None  # None: the solver's own limit (WARM_MAX_ITER warm, else max_iter)
 
 
-def warm_attempts(warm_start: GaitSolution | None, seeded: list[GaitSolution]) -> list[Attempt]:
+def warm_attempts(warm_start: GaitSolution | None, seeded: list[GaitSolution], speed: float) -> list[Attempt]:
     """The warm starts to try, in order, before the cold guess: the seed table's entry
     (``seeded[0]``: for a table speed its own optimum, between two the neighbour the
     table's sweep came from), the cached neighbour ``warm_start``, the table's other
-    neighbour (``seeded[1:]``), each with WARM_SETTINGS and stopped at WARM_BUDGET; then
+    neighbour (``seeded[1:]``), each with WARM_SETTINGS (:func:`_settings`) and stopped at WARM_BUDGET; then
     the first of them once more with WARM_SETTINGS_ALT (another path of iterates from the
     same start) and WARM_LAST_BUDGET, as a cold solve can take minutes.
 
@@ -74,8 +74,16 @@ def warm_attempts(warm_start: GaitSolution | None, seeded: list[GaitSolution]) -
     optima = seeded[:1] + ([warm_start] if warm_start is not None else []) + seeded[1:]
     if not optima:
         return []
-    return ([Attempt(s, WARM_SETTINGS, WARM_BUDGET) for s in optima]
+    return ([Attempt(s, _settings(s, speed), WARM_BUDGET) for s in optima]
             + [Attempt(optima[0], WARM_SETTINGS_ALT, WARM_LAST_BUDGET)])
+
+
+def _settings(start: GaitSolution, speed: float) -> WarmSettings:
+    """WARM_SETTINGS, except from an optimum at the speed itself (a table speed): pushes of
+    1e-9 give that optimum back as it is (0-1 iterations), so the cycle's boundary states
+    are the ones the packaged steps were solved between (to 1e-9; pushes of 1e-6 moved
+    them beyond that and no packaged step was served)."""
+    return WARM_PRIMAL_DUAL if abs(start.speed - speed) < 1e-9 else WARM_SETTINGS
 
 
 def solve_and_verify(
@@ -105,9 +113,9 @@ def solve_and_verify(
     given neighbours).
     """
     seeded = seeds.warm_starts(solver.options, speed) if seeds is not None and seeds.covers(speed) else []
-    chain = warm_attempts(warm_start, seeded)
+    chain = warm_attempts(warm_start, seeded, speed)
     if not retry_cold and chain:
-        chain = [Attempt(chain[0].start, WARM_SETTINGS)]
+        chain = [Attempt(chain[0].start, chain[0].settings)]
     else:
         chain.append(Attempt(None, budget=None))
     tried, failed = [], []

@@ -20,6 +20,7 @@ Run: ``bipgait_node [--ros-args --params-file config/bipgait_node.yaml]``.
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import sys
 import threading
@@ -190,16 +191,21 @@ class GaitNode(Node):
         return msg
 
     def _served(self, answer):
-        """Fill-in shared by the service and the action: trajectory, stream."""
+        """Fill-in shared by the service and the action: (the answer, its trajectory), and
+        the stream (never replacing a walk: the answer says so)."""
         if not answer.success:
-            return None
+            return answer, None
         traj = self._trajectory_of(answer)
         settings = self.settings
         entry = self.service.entry(answer.speed)
         result = GaitResult(entry.solution, entry.cycle) if entry is not None else None
         gait = StreamGait((answer.key, settings.trajectory_rate_hz), answer.period, traj, result)
-        self.streamer.offer(gait, stream=settings.stream_on_success)
-        return traj
+        walking = not isinstance(self.streamer.current, (StreamGait, type(None)))
+        if not self.streamer.offer(gait, stream=settings.stream_on_success) and walking and settings.stream_on_success:
+            answer = dataclasses.replace(answer, message=answer.message + (
+                "; not streamed: a walk is streaming (its speed changes through ~/set_speed or "
+                "~/cmd_vel, by transition steps)"))
+        return answer, traj
 
     def _until(self, future, timeout_s: float | None = None) -> RosFuture:
         """An rclpy future done when the concurrent ``future`` is (or ``timeout_s`` has
@@ -230,7 +236,7 @@ class GaitNode(Node):
             if not req.future.done():
                 await self._until(req.future)
             answer = req.future.result()
-            traj = self._served(answer)
+            answer, traj = self._served(answer)
         except Exception as exc:  # keep serving whatever a request does
             self.get_logger().error(f"get_gait at speed {request.speed}: {exc!r}")
             response.success = False
@@ -270,7 +276,7 @@ class GaitNode(Node):
             goal_handle.abort()
             return result
         try:
-            traj = self._served(answer)
+            answer, traj = self._served(answer)
         except Exception as exc:  # noqa: BLE001
             self.get_logger().error(f"compute_gait streaming: {exc!r}")
             traj = None

@@ -244,8 +244,8 @@ class GaitStreamer:
 
     def offer(self, gait: StreamGait, stream: bool = True, restart: bool = False) -> bool:
         """Make ``gait`` the one :meth:`start` plays; with ``stream``, also stream it now
-        unless it is already streaming (``restart``: from its start even then).
-        True if the stream switched."""
+        unless it is already streaming or a walk is (``restart``: from its start even
+        then). True if the stream switched."""
         return self._call("offer", gait, stream, restart)
 
     def play(self, period, trajectory_msg=None, rate_hz: float | None = None, key=None) -> bool:
@@ -341,6 +341,8 @@ class GaitStreamer:
             if not play or (stream is not None and not restart and stream.gait.key == gait.key
                             and gait.key is not None):
                 return stream, False
+            if stream is not None and not restart and not isinstance(stream.gait, StreamGait):
+                return stream, False  # a walk changes speed by its own steps, never by a jump
             return self._begin(stream, gait, 0.0), True
         if name == "start":
             if self._offered is None:

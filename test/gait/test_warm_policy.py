@@ -9,7 +9,7 @@ from bipgait_ros.gait import pipeline
 from bipgait_ros.gait.pipeline import (WARM_BUDGET, WARM_LAST_BUDGET, WARM_SETTINGS, WARM_SETTINGS_ALT,
                                        solve_and_verify, warm_attempts)
 from bipgait_ros.gait.seeds import options_sha256
-from bipgait_ros.gait.solve import Budget, GaitSolution
+from bipgait_ros.gait.solve import WARM_PRIMAL_DUAL, Budget, GaitSolution
 
 
 def j_at(table, speed):
@@ -21,13 +21,17 @@ def test_chain_tries_the_table_then_the_neighbour_then_the_other_entry_then_othe
     assert [s.speed for s in seeded] == [0.5, 0.4]  # the sweep's side (from 0.8 m/s down), the other
     assert [s.speed for s in table.warm_starts(solver.options, 1.3)] == [1.3]
     neighbour = table.warm_start(solver.options, 0.44)
-    chain = warm_attempts(neighbour, seeded)
+    chain = warm_attempts(neighbour, seeded, 0.42)
     assert [(a.start, a.settings, a.budget) for a in chain] == [
         (seeded[0], WARM_SETTINGS, WARM_BUDGET), (neighbour, WARM_SETTINGS, WARM_BUDGET),
         (seeded[1], WARM_SETTINGS, WARM_BUDGET), (seeded[0], WARM_SETTINGS_ALT, WARM_LAST_BUDGET)]
-    assert [(a.start, a.settings, a.budget) for a in warm_attempts(neighbour, [])] == [
+    assert [(a.start, a.settings, a.budget) for a in warm_attempts(neighbour, [], 0.42)] == [
         (neighbour, WARM_SETTINGS, WARM_BUDGET), (neighbour, WARM_SETTINGS_ALT, WARM_LAST_BUDGET)]
-    assert warm_attempts(None, []) == []
+    assert warm_attempts(None, [], 0.42) == []
+    # at a table speed its optimum starts with pushes of 1e-9: it comes back unchanged,
+    # and with it the boundary states the packaged steps were solved between
+    (at_table,) = table.warm_starts(solver.options, 1.3)
+    assert warm_attempts(None, [at_table], 1.3)[0].settings == WARM_PRIMAL_DUAL
     # solver policy stays out of the options that key the cache, the table and the steps
     assert options_sha256(solver.options) == table.options_sha256
 

@@ -9,7 +9,8 @@ from the packaged steps (bipgait_ros/data/steps): nothing is solved (checked in 
 1. GetGait 0.4 m/s (streamed looped, as before), then ``~/set_speed 0.5``: the walk takes
    the stream over and the change comes as the 0.4 -> 0.5 m/s transition (prewarmed by
    ``walk_prewarm_speeds: [0.4]``). ``bipgait speed``, refusals (out of range, NaN,
-   sideways cmd_vel). ``~/set_speed 0``: the transition 0.5 -> 0.4 m/s and the stop from
+   sideways cmd_vel), a GetGait answered without replacing the walk. ``~/set_speed 0``:
+   the transition 0.5 -> 0.4 m/s and the stop from
    0.4 m/s, then at rest: the stream ends and the walk is recorded as a bag.
 2. At rest, ``~/set_speed 0.4``: a new walk whose first step is the start step from the
    rest stance, then 0.4 m/s cycles; ``~/set_speed 0``: the stop step, at rest again.
@@ -145,11 +146,12 @@ def walked(request, ros_env, test_tmp_dir, ros_node):
         # prewarm the transitions from 0.4 m/s to its neighbours in range: 0.5 only
         "-p", "walk_prewarm_speeds:=[0.4]", "-p", f"min_speed:={MIN_SPEED}",
         "-p", f"stream_rate_hz:={RATE}"])
-    # the test's own packaged steps, read while the node starts (both take seconds)
-    request.getfixturevalue("walked_steps")
-    client = Client()
+    client = None
     out = {"proc": proc, "bags": bags}
     try:
+        # the test's own packaged steps, read while the node starts (both take seconds)
+        request.getfixturevalue("walked_steps")
+        client = Client()
         # walk 1: a GetGait stream taken over, 0.4 -> 0.5 m/s, then stopped through the node
         r = client.call(GetGait, f"{NS}/get_gait", GetGait.Request(speed=0.4), timeout=300.0)
         assert r.success, r.message
@@ -159,6 +161,7 @@ def walked(request, ros_env, test_tmp_dir, ros_node):
         t_call = time.monotonic()
         out["to_05"] = client.set_speed(0.5, timeout=120.0)
         out["to_05_answer_s"] = time.monotonic() - t_call
+        assert out["to_05"].accepted, out["to_05"].reason
         start = stamp_ns(out["to_05"].start_stamp)
         wait_for(lambda: client.js and stamp_ns(client.js[-1][1].header.stamp) >= start + 2.0e9, 60.0,
                  "2 s of the new speed")
@@ -174,6 +177,9 @@ def walked(request, ros_env, test_tmp_dir, ros_node):
         out["cli"] = subprocess.run([str(VENV_BIN / "bipgait"), "speed", "--speed", "0.5", "--service",
                                      f"{NS}/set_speed", "--timeout", "60"], env=ros_env, stdin=subprocess.DEVNULL,
                                     capture_output=True, text=True, timeout=120)
+        # a GetGait while walking (stream_on_success): answered, the walk goes on unbroken
+        out["get_gait_walking"] = client.call(GetGait, f"{NS}/get_gait", GetGait.Request(speed=0.4),
+                                              timeout=120.0)
         # refusals while walking
         out["refused"] = {v: client.set_speed(v, 20.0) for v in (math.nan, 3.0, -0.5, 0.3)}
         n_states = len(client.states)
@@ -210,8 +216,9 @@ def walked(request, ros_env, test_tmp_dir, ros_node):
             out["odom"] = [m for _, m in client.odom]
             out["states"] = [m for _, m in client.states]
         yield out
-    finally:
-        client.close()
+    finally:  # a node left running would publish into the next session of this domain
+        if client is not None:
+            client.close()
         proc.stop()
 
 
@@ -387,6 +394,15 @@ def test_walk_state_reports_phases_steps_and_the_planned_transition(walked, walk
     assert stamps == sorted(stamps), [(m.stamp, m.state, m.step_index, m.phase, m.event) for m in switches]
     planned = [m for m in states if any(p.kind == "transition" and p.index == r.start_step for p in m.planned_steps)]
     assert planned and planned[0].target_speed == pytest.approx(0.5)
+
+
+def test_a_get_gait_while_walking_is_answered_and_does_not_replace_the_walk(walked):
+    """The seam of issue 10's first paragraph: a GetGait answer used to restart the stream
+    at its gait's first sample. While a walk streams it is answered but not streamed (the
+    stream's continuity across the whole of walk 1 is checked above)."""
+    r = walked["get_gait_walking"]
+    assert r.success and r.from_cache, r.message
+    assert "not streamed: a walk is streaming" in r.message and "~/set_speed" in r.message
 
 
 def test_bad_speeds_and_sideways_cmd_vel_are_refused_with_what_is_valid(walked):
