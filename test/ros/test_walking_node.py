@@ -120,6 +120,19 @@ def wait_for(predicate, timeout, what):
         time.sleep(0.02)
 
 
+def _command_and_walk_2_s(client, out, key, speed):
+    """~/set_speed ``speed`` (answer and its time in ``out``), then wait until 2 s of the
+    new speed have streamed; returns (the call's time, the new speed's first stamp)."""
+    t_call = time.monotonic()
+    out[key] = client.set_speed(speed, timeout=120.0)
+    out[f"{key}_answer_s"] = time.monotonic() - t_call
+    assert out[key].accepted, out[key].reason
+    start = stamp_ns(out[key].start_stamp)
+    wait_for(lambda: client.js and stamp_ns(client.js[-1][1].header.stamp) >= start + 2.0e9, 60.0,
+             f"2 s of {speed} m/s")
+    return t_call, start
+
+
 def _stop_and_wait_for_rest(client, out, key, bags, n_bags):
     """~/set_speed 0 while walking; returns when the walk is at rest and recorded."""
     t_call = time.monotonic()
@@ -158,13 +171,7 @@ def walked(request, ros_env, test_tmp_dir, ros_node):
         wait_for(lambda: len(client.js) > RATE, 30.0, "the 0.4 m/s stream")
         # the prewarmed transition ready (its worker's start-up and NLP build: seconds)
         wait_for(lambda: "prewarm transition 0.40 -> 0.50 m/s: ready" in proc.output(), 120.0, "the prewarm")
-        t_call = time.monotonic()
-        out["to_05"] = client.set_speed(0.5, timeout=120.0)
-        out["to_05_answer_s"] = time.monotonic() - t_call
-        assert out["to_05"].accepted, out["to_05"].reason
-        start = stamp_ns(out["to_05"].start_stamp)
-        wait_for(lambda: client.js and stamp_ns(client.js[-1][1].header.stamp) >= start + 2.0e9, 60.0,
-                 "2 s of the new speed")
+        t_call, start = _command_and_walk_2_s(client, out, "to_05", 0.5)
         first = next(t for t, m in client.js if stamp_ns(m.header.stamp) >= start)
         out["first_sample_s"] = first - t_call
         # the walk's bag is being written while it streams: a copy of it as it is now
@@ -198,13 +205,7 @@ def walked(request, ros_env, test_tmp_dir, ros_node):
             out["n_js_1"] = len(client.js)
         # walk 2: from rest, the start step into 0.4 m/s, a few cycles, the stop
         time.sleep(0.5)
-        t_call = time.monotonic()
-        out["start"] = client.set_speed(0.4, timeout=120.0)
-        out["start_answer_s"] = time.monotonic() - t_call
-        assert out["start"].accepted, out["start"].reason
-        start = stamp_ns(out["start"].start_stamp)
-        wait_for(lambda: client.js and stamp_ns(client.js[-1][1].header.stamp) >= start + 2.0e9, 60.0,
-                 "2 s of the walk from rest")
+        _command_and_walk_2_s(client, out, "start", 0.4)
         _stop_and_wait_for_rest(client, out, "stop_2", bags, 2)
         # at rest: a speed whose steps are not solved in time
         t_call = time.monotonic()
