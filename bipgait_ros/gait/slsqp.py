@@ -62,7 +62,9 @@ class SlsqpSolver:
 
     def solve(self, speed: float, warm_start: GaitSolution | None = None, shape: GuessShape = GuessShape(),
               on_progress: Callable[[Progress], None] | None = None,
-              cancel: threading.Event | None = None) -> GaitSolution:
+              cancel: threading.Event | None = None, settings=None, budget=None) -> GaitSolution:
+        """As :meth:`GaitSolver.solve`; ``settings`` and ``budget`` (IPOPT's warm-start
+        settings and iteration budget) do not apply to SLSQP and are ignored."""
         if not math.isfinite(speed) or speed <= 0.0:
             raise ValueError(f"speed must be a positive finite number, got {speed}")
         pr = self.problem
