@@ -273,26 +273,45 @@ def test_set_speed_is_answered_with_the_transition_and_when_it_starts(walked, wa
           f"first sample of the transition received {walked['first_sample_s']:.2f} s after the call")
 
 
+def assert_continuous(js, parts):
+    """One stream of joint states without a seam: stamps strictly increasing on the tick
+    grid, and position, velocity and effort changes between consecutive samples within
+    what the velocities, the largest acceleration and torque rate of ``parts`` (the ROS
+    periods of the steps walked) allow."""
+    acc = max(np.abs(p.acceleration).max() for p in parts)
+    d_eff = max((np.abs(np.diff(p.effort, axis=0)) / np.diff(p.t)[:, None]).max() for p in parts)
+    stamps = np.array([stamp_ns(m.header.stamp) for m in js])
+    assert np.all(np.diff(stamps) > 0), "stamps must strictly increase"
+    dt = np.diff(stamps) * 1e-9
+    assert np.all(np.abs(dt * RATE - np.round(dt * RATE)) < 1e-6)  # on the tick grid
+    pos = np.array([m.position for m in js])
+    vel = np.array([m.velocity for m in js])
+    eff = np.array([m.effort for m in js])
+    h = dt[:, None]
+    assert np.all(np.abs(np.diff(pos, axis=0)) <= h * np.maximum(np.abs(vel[1:]), np.abs(vel[:-1]))
+                  + 0.5 * acc * h**2)
+    assert np.all(np.abs(np.diff(vel, axis=0)) <= acc * h * 1.01)
+    assert np.all(np.abs(np.diff(eff, axis=0)) <= d_eff * h * 1.01)
+
+
+def assert_odometry_continuous(odom, parts):
+    """Base x and z between consecutive samples within the steps' base rates and accelerations."""
+    vmax = max(np.abs(p.base_rate[:, :2]).max() for p in parts)
+    amax = max(np.abs(p.base_accel[:, :2]).max() for p in parts)
+    stamps = np.array([stamp_ns(m.header.stamp) for m in odom])
+    assert np.all(np.diff(stamps) > 0)
+    h = np.diff(stamps) * 1e-9
+    for coord in ([m.pose.pose.position.x for m in odom], [m.pose.pose.position.z for m in odom]):
+        assert np.all(np.abs(np.diff(coord)) <= vmax * h + 0.5 * amax * h**2)
+
+
 def test_stream_is_continuous_across_every_junction(walked, walked_steps):
     """Both walks: the takeover, the transitions up and down, the start and the stops."""
     parts = ros_parts(walked_steps)
-    acc = max(np.abs(p.acceleration).max() for p in parts)
-    d_eff = max((np.abs(np.diff(p.effort, axis=0)) / np.diff(p.t)[:, None]).max() for p in parts)
     walk_1, walk_2 = split_walks(walked, walked["js"])
     assert len(walk_1) == walked["n_js_1"] and len(walk_2) > 2 * RATE
     for js in (walk_1, walk_2):
-        stamps = np.array([stamp_ns(m.header.stamp) for m in js])
-        assert np.all(np.diff(stamps) > 0), "stamps must strictly increase"
-        dt = np.diff(stamps) * 1e-9
-        assert np.all(np.abs(dt * RATE - np.round(dt * RATE)) < 1e-6)  # on the tick grid
-        pos = np.array([m.position for m in js])
-        vel = np.array([m.velocity for m in js])
-        eff = np.array([m.effort for m in js])
-        h = dt[:, None]
-        assert np.all(np.abs(np.diff(pos, axis=0)) <= h * np.maximum(np.abs(vel[1:]), np.abs(vel[:-1]))
-                      + 0.5 * acc * h**2)
-        assert np.all(np.abs(np.diff(vel, axis=0)) <= acc * h * 1.01)
-        assert np.all(np.abs(np.diff(eff, axis=0)) <= d_eff * h * 1.01)
+        assert_continuous(js, parts)
     # walk 1 runs from the looped 0.4 m/s stream past the 0.4 -> 0.5 change to its stop
     start = stamp_ns(walked["to_05"].start_stamp)
     assert stamp_ns(walk_1[0].header.stamp) < start - 1e9 < start + 2e9 < stamp_ns(walk_1[-1].header.stamp)
@@ -300,15 +319,9 @@ def test_stream_is_continuous_across_every_junction(walked, walked_steps):
 
 def test_odometry_is_continuous_in_both_walks(walked, walked_steps):
     parts = ros_parts(walked_steps)
-    vmax = max(np.abs(p.base_rate[:, :2]).max() for p in parts)
-    amax = max(np.abs(p.base_accel[:, :2]).max() for p in parts)
     walk_1, walk_2 = split_walks(walked, walked["odom"])
     for odom in (walk_1, walk_2):
-        stamps = np.array([stamp_ns(m.header.stamp) for m in odom])
-        assert np.all(np.diff(stamps) > 0)
-        h = np.diff(stamps) * 1e-9
-        for coord in ([m.pose.pose.position.x for m in odom], [m.pose.pose.position.z for m in odom]):
-            assert np.all(np.abs(np.diff(coord)) <= vmax * h + 0.5 * amax * h**2)
+        assert_odometry_continuous(odom, parts)
     # walk 1 advanced by more than its steps before the change
     x = [m.pose.pose.position.x for m in walk_1]
     assert x[-1] - x[0] > 2.0 * walked_steps["cycle_0.4"].step_length
