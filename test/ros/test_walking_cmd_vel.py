@@ -8,15 +8,13 @@ table: nothing is solved (checked in its log).
 """
 from __future__ import annotations
 
-import shutil
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from test_walking_node import (NAME, NS, RATE, Client, assert_continuous, assert_odometry_continuous,
-                               stamp_ns, wait_for)
+from test_walking_node import (NS, RATE, Client, assert_continuous, assert_odometry_continuous, stamp_ns,
+                               start_walk_node, wait_for)
 
 SPEEDS = (0.8, 1.3, 0.4, 0.0)
 
@@ -33,12 +31,7 @@ def _twist(speed):
 def commanded(request, ros_env, test_tmp_dir, ros_node):
     from bipgait_interfaces.srv import GetGait
 
-    conftest = request.config.pluginmanager.get_plugin(str(Path(__file__).resolve().parents[1] / "conftest.py"))
-    bags = test_tmp_dir / "cmd_vel_bags"
-    shutil.rmtree(bags, ignore_errors=True)
-    proc = conftest.start_node(ros_env, test_tmp_dir, NAME, [
-        "-p", f"cache_dir:={test_tmp_dir / 'cmd_vel_cache'}", "-p", f"bag_dir:={bags}",
-        "-p", f"stream_rate_hz:={RATE}"])
+    proc, bags = start_walk_node(request, ros_env, test_tmp_dir, "cmd_vel", ["-p", f"stream_rate_hz:={RATE}"])
     client = None
     try:
         client = Client("bipgait_cmd_vel_test_client")

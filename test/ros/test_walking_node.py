@@ -143,6 +143,17 @@ def _stop_and_wait_for_rest(client, out, key, bags, n_bags):
     wait_for(lambda: len(list(bags.glob("walk_*"))) >= n_bags, 60.0, "the walk's bag")
 
 
+def start_walk_node(request, ros_env, test_tmp_dir, label: str, params: list):
+    """The node ``NAME`` on the default options with a cache and an empty bag directory of
+    its own (``<label>_cache``, ``<label>_bags``) and ``params``; (its process, the bags)."""
+    conftest = request.config.pluginmanager.get_plugin(str(Path(__file__).resolve().parents[1] / "conftest.py"))
+    bags = test_tmp_dir / f"{label}_bags"
+    shutil.rmtree(bags, ignore_errors=True)
+    proc = conftest.start_node(ros_env, test_tmp_dir, NAME, [
+        "-p", f"cache_dir:={test_tmp_dir / f'{label}_cache'}", "-p", f"bag_dir:={bags}", *params])
+    return proc, bags
+
+
 @pytest.fixture(scope="module")
 def walked(request, ros_env, test_tmp_dir, ros_node):
     """Runs the scenario once; returns everything the tests check."""
@@ -150,11 +161,7 @@ def walked(request, ros_env, test_tmp_dir, ros_node):
 
     from bipgait_interfaces.srv import GetGait
 
-    conftest = request.config.pluginmanager.get_plugin(str(Path(__file__).resolve().parents[1] / "conftest.py"))
-    bags = test_tmp_dir / "walk_bags"
-    shutil.rmtree(bags, ignore_errors=True)
-    proc = conftest.start_node(ros_env, test_tmp_dir, NAME, [
-        "-p", f"cache_dir:={test_tmp_dir / 'walk_cache'}", "-p", f"bag_dir:={bags}",
+    proc, bags = start_walk_node(request, ros_env, test_tmp_dir, "walk", [
         "-p", f"walk_solve_timeout_s:={SOLVE_TIMEOUT_S}",
         # prewarm the transitions from 0.4 m/s to its neighbours in range: 0.5 only
         "-p", "walk_prewarm_speeds:=[0.4]", "-p", f"min_speed:={MIN_SPEED}",
