@@ -106,4 +106,4 @@ def initial_guess(nlp: GaitNLP, speed: float, shape: GuessShape = GuessShape()) 
     ss_knots = [ss_coords(t) for t in nlp.spline_ss.knots[1:-1]]
     w[nlp.slices["ds_knots"]] = np.concatenate(ds_knots)
     w[nlp.slices["ss_knots"]] = np.concatenate(ss_knots)
-    return np.clip(w, nlp.lbz[: nlp.n_w], nlp.ubz[: nlp.n_w])
+    return nlp.within_bounds(w)

@@ -564,6 +564,11 @@ class GaitNLP:
             parts.append(ca.vec(ca.mtimes(ca.DM(np.linalg.inv(self.lifted[key]["control_map"])), data[key])))
         return ca.Function("lift", [w, p], [ca.vertcat(*parts)], ["w", "p"], ["z"])
 
+    def within_bounds(self, w) -> np.ndarray:
+        """The core unknowns ``w`` (a guess, or the head of an earlier optimum z) clipped
+        into their bounds."""
+        return np.clip(np.asarray(w, dtype=float)[: self.n_w], self.lbz[: self.n_w], self.ubz[: self.n_w])
+
     def lift(self, w, p) -> np.ndarray:
         """The full unknown z from the core unknowns w and the parameter (speed or boundary)."""
         return np.array(self.lift_function(np.asarray(w, dtype=float).ravel(), p)).ravel()

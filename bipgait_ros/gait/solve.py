@@ -134,7 +134,7 @@ def rescaled_warm_start(nlp: GaitNLP, warm: GaitSolution, speed: float) -> np.nd
     w[0:2] *= ratio
     xb = nlp.slices["x_b"]
     w[xb.start + 8: xb.stop] /= ratio
-    return np.clip(w, nlp.lbz[: nlp.n_w], nlp.ubz[: nlp.n_w])
+    return nlp.within_bounds(w)
 
 
 class SolveCancelled(RuntimeError):

@@ -340,7 +340,7 @@ def _start_guess(nlp: GaitNLP, rest: BoundaryState, exit_: BoundaryState) -> np.
     takeoff = (_num(kin.ankle_from_toe(ca.DM([l_f - rest.l_rear, 0.0]), q9m)), q9m)
     landing = (_num(kin.ankle_from_heel(ca.DM([l_b, 0.0]), q_f[8])), q_f[8])
     w[nlp.slices["ss_knots"]] = _ss_knots(nlp, motion, t_ds, step_time - t_ds, takeoff, landing)
-    return np.clip(w, nlp.lbz[: nlp.n_w], nlp.ubz[: nlp.n_w])
+    return nlp.within_bounds(w)
 
 
 def _stop_guess(nlp: GaitNLP, a: dict, rest: BoundaryState, l_rear: float) -> np.ndarray:
@@ -376,7 +376,7 @@ def _stop_guess(nlp: GaitNLP, a: dict, rest: BoundaryState, l_rear: float) -> np
     w[nlp.slices["x_i"]] = [pose_i[2], *_leg(kin, pose_i[:2], landing[0]), q6i, *rate_i]
     w[nlp.slices["ds_2_knots"]] = _ds_knots(nlp, "double_support_2", motion, t_ds + t_ss, t_settle,
                                             (q6i, 0.0), (0.0, 0.0), l_f)
-    return np.clip(w, nlp.lbz[: nlp.n_w], nlp.ubz[: nlp.n_w])
+    return nlp.within_bounds(w)
 
 
 # -- solving -------------------------------------------------------------------------------
@@ -468,7 +468,7 @@ def solve_problem(problem: StepProblem, warm: GaitSolution | None = None, on_pro
     (:class:`~bipgait_ros.gait.solve.SolveCancelled`)."""
     nlp = problem.nlp
     if warm is not None:
-        w0 = np.clip(warm.z[: nlp.n_w], nlp.lbz[: nlp.n_w], nlp.ubz[: nlp.n_w])
+        w0 = nlp.within_bounds(warm.z)
         starts = [(w0, f"warm start from {warm.notes.get('label', warm.initial_guess)}", (warm.lam_x, warm.lam_g))]
     else:
         starts = [(w, origin, None) for w, origin in [(problem.w0, problem.origin), *problem.fallbacks]]

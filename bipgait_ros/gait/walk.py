@@ -253,8 +253,7 @@ class WalkPlanner:
             # start's optimum, 200 with its multipliers, and was infeasible from its own
             # guess after 514); the problem's own guesses follow if it fails.
             problem.fallbacks.insert(0, (problem.w0, problem.origin))
-            problem.w0 = np.clip(warm.z[: problem.nlp.n_w], problem.nlp.lbz[: problem.nlp.n_w],
-                                 problem.nlp.ubz[: problem.nlp.n_w])
+            problem.w0 = problem.nlp.within_bounds(warm.z)
             problem.origin = f"the optimum of {warm.notes.get('label') or warm.notes.get('stored', 'a stored step')}"
         self.log(f"{problem.label} (from {problem.origin})")
         try:

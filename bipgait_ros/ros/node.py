@@ -42,7 +42,7 @@ from bipgait_interfaces.action import ComputeGait
 from bipgait_interfaces.srv import GetGait
 from bipgait_ros.ros.messages import fill_get_gait_response, trajectory_message
 from bipgait_ros.ros.client import SERVICE_QOS
-from bipgait_ros.ros.streamer import GaitStreamer, StreamGait
+from bipgait_ros.ros.streamer import OFFER_WALKING, GaitStreamer, StreamGait
 from bipgait_ros.ros.walking import WalkInterface
 from bipgait_ros.gait.pipeline import GaitResult
 from bipgait_ros.service import InvalidSettings, ServiceSettings
@@ -200,8 +200,7 @@ class GaitNode(Node):
         entry = self.service.entry(answer.speed)
         result = GaitResult(entry.solution, entry.cycle) if entry is not None else None
         gait = StreamGait((answer.key, settings.trajectory_rate_hz), answer.period, traj, result)
-        walking = not isinstance(self.streamer.current, (StreamGait, type(None)))
-        if not self.streamer.offer(gait, stream=settings.stream_on_success) and walking and settings.stream_on_success:
+        if self.streamer.offer(gait, stream=settings.stream_on_success) == OFFER_WALKING:
             answer = dataclasses.replace(answer, message=answer.message + (
                 "; not streamed: a walk is streaming (its speed changes through ~/set_speed or "
                 "~/cmd_vel, by transition steps)"))

@@ -42,6 +42,8 @@ BATCH_S = 0.1
 """Seconds of stream interpolated at once (about 0.2 ms of work at 1 kHz)."""
 MAX_LAG_S = 0.1
 """A sample overdue by more than this is skipped, not published late."""
+OFFER_SWITCHED, OFFER_KEPT, OFFER_WALKING = "switched", "kept", "walking"
+"""What :meth:`GaitStreamer.offer` did with the gait offered."""
 
 TYPES = {"joint_states": JointState, "l_foot_wrench": WrenchStamped,
          "r_foot_wrench": WrenchStamped, "base_odom": Odometry, "trajectory": JointTrajectory,
@@ -242,10 +244,11 @@ class GaitStreamer:
         for suffix, msg in scene_messages.latched(robot).items():
             self.pubs[suffix].publish(msg)
 
-    def offer(self, gait: StreamGait, stream: bool = True, restart: bool = False) -> bool:
+    def offer(self, gait: StreamGait, stream: bool = True, restart: bool = False) -> str:
         """Make ``gait`` the one :meth:`start` plays; with ``stream``, also stream it now
         unless it is already streaming or a walk is (``restart``: from its start even
-        then). True if the stream switched."""
+        then). OFFER_SWITCHED if the stream switched to it, OFFER_WALKING if it was to
+        stream but a walk streams on, else OFFER_KEPT."""
         return self._call("offer", gait, stream, restart)
 
     def play(self, period, trajectory_msg=None, rate_hz: float | None = None, key=None) -> bool:
@@ -253,7 +256,7 @@ class GaitStreamer:
         ``trajectory_msg``."""
         if rate_hz is not None:
             self.set_rate(rate_hz)
-        return self.offer(StreamGait(key, period, trajectory_msg), stream=True, restart=True)
+        return self.offer(StreamGait(key, period, trajectory_msg), stream=True, restart=True) == OFFER_SWITCHED
 
     def start(self) -> StreamGait | None:
         """(Re)start the last offered gait from its start; the gait, or None if none."""
@@ -340,10 +343,10 @@ class GaitStreamer:
             self._offered = gait
             if not play or (stream is not None and not restart and stream.gait.key == gait.key
                             and gait.key is not None):
-                return stream, False
+                return stream, OFFER_KEPT
             if stream is not None and not restart and not isinstance(stream.gait, StreamGait):
-                return stream, False  # a walk changes speed by its own steps, never by a jump
-            return self._begin(stream, gait, 0.0), True
+                return stream, OFFER_WALKING  # a walk changes speed by its own steps, never by a jump
+            return self._begin(stream, gait, 0.0), OFFER_SWITCHED
         if name == "start":
             if self._offered is None:
                 return stream, None

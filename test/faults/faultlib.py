@@ -90,12 +90,18 @@ class Clients:
         self.node.destroy_node()
 
 
-def wait_all(futures, timeout: float):
-    """The results of rclpy futures completed by another thread; fail on timeout with
-    how many are missing."""
+def wait_done(futures, timeout: float) -> bool:
+    """Whether rclpy futures completed by another thread are all done within ``timeout``."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline and not all(f.done() for f in futures):
         time.sleep(0.02)
+    return all(f.done() for f in futures)
+
+
+def wait_all(futures, timeout: float):
+    """The results of rclpy futures completed by another thread; fail on timeout with
+    how many are missing."""
+    wait_done(futures, timeout)
     missing = sum(not f.done() for f in futures)
     assert missing == 0, (f"{missing} of {len(futures)} requests not answered within {timeout:g} s; "
                           + "; ".join(c.state() for c in _LIVE))

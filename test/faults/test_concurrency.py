@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import time
 
-from faultlib import SEED_SPEEDS, assert_one_stream_at, wait_all, wait_for_log
+from faultlib import SEED_SPEEDS, assert_one_stream_at, wait_all, wait_done, wait_for_log
 
 VALID = "valid speeds are 0.1 to 2.0 m/s"
 INVALID = [math.nan, math.inf, -math.inf, -0.5, 0.0, 1e308, -1e308, 5e-324, 2.5, 0.05]
@@ -31,15 +31,8 @@ def handshake(clients_, timeout: float = 60.0) -> None:
 
     deadline = time.monotonic() + timeout
     for client in clients_:
-        while not wait_any(client.call_async(GetGait.Request(speed=-1.0)), 1.0):
+        while not wait_done([client.call_async(GetGait.Request(speed=-1.0))], 1.0):
             assert time.monotonic() < deadline, "a client was never answered"
-
-
-def wait_any(future, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while not future.done() and time.monotonic() < deadline:
-        time.sleep(0.01)
-    return future.done()
 
 
 def test_a_burst_from_one_client_is_answered_in_full(fault_node, clients):

@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
 import pytest
 
-from test_walking_node import (NS, RATE, Client, assert_continuous, assert_odometry_continuous, stamp_ns,
-                               start_walk_node, wait_for)
+from test_walking_node import (NS, RATE, Client, assert_bags_hold_the_stream, assert_continuous,
+                               assert_odometry_continuous, start_walk_node, wait_for)
 
 SPEEDS = (0.8, 1.3, 0.4, 0.0)
 
@@ -92,18 +91,6 @@ def test_the_node_solved_nothing(commanded):
 
 
 def test_the_walk_bag_equals_the_stream(commanded):
-    from rosbags.highlevel import AnyReader
-
-    (bag,) = sorted(commanded["bags"].glob("walk_*"))
-    recorded = {}
-    with AnyReader([bag]) as reader:
-        conns = [c for c in reader.connections if c.topic == f"{NS}/joint_states"]
-        for c, ts, raw in reader.messages(connections=conns):
-            m = reader.deserialize(raw, c.msgtype)
-            recorded[ts] = (np.array(m.position), np.array(m.velocity), np.array(m.effort))
-    streamed = {stamp_ns(m.header.stamp): (np.array(m.position), np.array(m.velocity), np.array(m.effort))
-                for m in commanded["js"]}
-    assert set(streamed) <= set(recorded)
-    for ts, values in streamed.items():
-        for a, b, atol in zip(recorded[ts], values, (1e-9, 1e-9, 1e-6)):
-            np.testing.assert_allclose(a, b, rtol=0, atol=atol)
+    bags = sorted(commanded["bags"].glob("walk_*"))
+    assert len(bags) == 1
+    assert_bags_hold_the_stream(bags, commanded["js"])

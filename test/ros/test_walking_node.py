@@ -459,12 +459,15 @@ def test_the_walk_bag_is_written_while_walking(walked, test_tmp_dir):
     assert not list(walked["bags"].glob(".walk_*.partial"))  # both bags finished and moved into place
 
 
-def test_the_walk_bags_read_back_with_rosbags_and_equal_the_stream(walked):
+def assert_bags_hold_the_stream(bags, js):
+    """Every joint-state sample of ``js`` is in exactly one of ``bags`` (read with rosbags),
+    recorded at its stamp and equal to what was streamed: positions and velocities to
+    1e-9; torques to 1e-6 N m (a looped GetGait part taken over by a walk was streamed
+    from the cycle's period, ros_period_from_cycle, and its bag samples it from the cycle's
+    steps, ros_step_period; their torques differed by up to 4.5e-8 N m)."""
     from rosbags.highlevel import AnyReader
 
     recorded = {}
-    bags = sorted(walked["bags"].glob("walk_*"))
-    assert len(bags) == 2  # walks that ended at rest are recorded without ~/stop_stream
     for bag in bags:
         with AnyReader([bag]) as reader:
             conns = [c for c in reader.connections if c.topic == f"{NS}/joint_states"]
@@ -473,15 +476,18 @@ def test_the_walk_bags_read_back_with_rosbags_and_equal_the_stream(walked):
                 assert ts == stamp_ns(m.header.stamp) and ts not in recorded
                 recorded[ts] = (np.array(m.position), np.array(m.velocity), np.array(m.effort))
     streamed = {stamp_ns(m.header.stamp): (np.array(m.position), np.array(m.velocity), np.array(m.effort))
-                for m in walked["js"]}
-    # every sample streamed is in a bag (walk 1's runs from its time 0, before the takeover)
+                for m in js}
+    # every sample streamed is in a bag (a taken-over walk's from its time 0)
     assert set(streamed) <= set(recorded)
-    # positions and velocities to 1e-9; torques to 1e-6 N m: walk 1's looped GetGait part
-    # was streamed from the cycle's period (ros_period_from_cycle), its bag samples it from
-    # the cycle's steps (ros_step_period); their torques differed by up to 4.5e-8 N m
     for ts, values in streamed.items():
         for a, b, atol in zip(recorded[ts], values, (1e-9, 1e-9, 1e-6)):
             np.testing.assert_allclose(a, b, rtol=0, atol=atol)
+
+
+def test_the_walk_bags_read_back_with_rosbags_and_equal_the_stream(walked):
+    bags = sorted(walked["bags"].glob("walk_*"))
+    assert len(bags) == 2  # walks that ended at rest are recorded without ~/stop_stream
+    assert_bags_hold_the_stream(bags, walked["js"])
 
 
 def test_bipgait_replay_plays_a_walk_bag_back(walked, venv_bin, ros_env):
