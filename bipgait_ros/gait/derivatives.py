@@ -165,3 +165,26 @@ class StructuredDerivatives:
     def nlpsol_options(self) -> dict:
         """The derivative options of ``ca.nlpsol`` that make IPOPT use these functions."""
         return {"grad_f": self.grad_f, "jac_g": self.jac_g, "hess_lag": self.hess_lag}
+
+    def restricted(self, f_g: tuple, rows) -> tuple[ca.Function, dict]:
+        """The NLP with only the constraint ``rows`` of g (constraint screening, SOLVER.md):
+        its (f, g) function from ``f_g`` (the whole NLP's functions x, p -> f and
+        x, p -> g) and the derivative options of ``ca.nlpsol``.
+
+        Built from the whole NLP's functions by selecting rows (the Jacobian's) and
+        scattering multipliers (the Hessian's), so building one costs milliseconds once
+        the derivatives of ``f_g`` exist (CasADi caches them in those functions).
+        """
+        rows = [int(r) for r in rows]
+        n_g, n_r = self.jac_g.size1_out(0), len(rows)
+        x, p = ca.MX.sym("x", self.jac_g.size1_in(0)), ca.MX.sym("p", self.jac_g.size1_in(1))
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_r)
+        scatter = ca.DM(ca.Sparsity.triplet(n_g, n_r, rows, list(range(n_r))), 1.0)
+        f, g = f_g[0](x, p), f_g[1](x, p)
+        g_all, jac = self.jac_g(x, p)
+        nlp = ca.Function("nlp", [x, p], [f, g[rows]], ["x", "p"], ["f", "g"])
+        jac_g = ca.Function("nlp_jac_g", [x, p], [g_all[rows], jac[rows, :]], ["x", "p"], ["g", "jac_g_x"])
+        hess_lag = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g],
+                               [self.hess_lag(x, p, lam_f, ca.mtimes(scatter, lam_g))],
+                               ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+        return nlp, {"grad_f": self.grad_f, "jac_g": jac_g, "hess_lag": hess_lag}

@@ -12,8 +12,8 @@ from typing import Callable
 from bipgait_ros.gait.cycle import GaitCycle
 from bipgait_ros.gait.guess import GuessShape
 from bipgait_ros.gait.seeds import SeedTable
-from bipgait_ros.gait.solve import (WARM_PRIMAL_DUAL, Budget, GaitSolution, GaitSolver, Progress,
-                                   SolveCancelled, WarmSettings)
+from bipgait_ros.gait.solve import (SCREENING, WARM_PRIMAL_DUAL, Budget, GaitSolution, GaitSolver, Progress,
+                                   Screening, SolveCancelled, WarmSettings)
 from bipgait_ros.gait.verify import sample_and_verify
 
 WARM_SETTINGS = WarmSettings("primal-dual, pushes 1e-6", push=1e-6)
@@ -95,6 +95,7 @@ def solve_and_verify(
     cancel: threading.Event | None = None,
     retry_cold: bool = True,
     seeds: SeedTable | None = None,
+    screening: Screening | None = SCREENING,
 ) -> GaitResult:
     """A verified optimum at ``speed``, or :class:`GaitFailure` saying why not.
 
@@ -111,6 +112,11 @@ def solve_and_verify(
     With ``retry_cold`` false only the first start is tried, with WARM_MAX_ITER
     iterations and no time limit (for timing one warm start, or polishing a table from
     given neighbours).
+
+    Warm attempts are screened (:class:`~bipgait_ros.gait.solve.Screening`: IPOPT sees
+    the rows near their bounds, 2-3x cheaper iterations) unless ``screening`` is None;
+    the cold guess never is (from it, screening took 171 -> 461 iterations at 0.4 m/s:
+    the rows near their bounds at a guess say little about the optimum's).
     """
     seeded = seeds.warm_starts(solver.options, speed) if seeds is not None and seeds.covers(speed) else []
     chain = warm_attempts(warm_start, seeded, speed)
@@ -121,7 +127,8 @@ def solve_and_verify(
     tried, failed = [], []
     for attempt in chain:
         try:
-            result = _solve_once(solver, speed, attempt, shape, on_progress, cancel)
+            result = _solve_once(solver, speed, attempt, shape, on_progress, cancel,
+                                 screening if attempt.start is not None else None)
         except GaitFailure as exc:
             if exc.reason == "cancelled":
                 raise
@@ -148,13 +155,15 @@ def _attempt_note(attempt: Attempt, solution: GaitSolution, outcome: str) -> dic
             "settings": attempt.settings.name if attempt.start is not None else "cold",
             "budget": str(attempt.budget) if attempt.budget is not None else None,
             "outcome": outcome + (f" ({rep.message})" if rep.message else ""),
-            "status": rep.status, "iterations": rep.iterations, "solve_s": rep.solve_time_s}
+            "status": rep.status, "iterations": rep.iterations, "solve_s": rep.solve_time_s,
+            "screening": solution.notes.get("screening")}
 
 
-def _solve_once(solver, speed, attempt: Attempt, shape, on_progress, cancel) -> GaitResult:
+def _solve_once(solver, speed, attempt: Attempt, shape, on_progress, cancel, screening) -> GaitResult:
     try:
         solution = solver.solve(speed, warm_start=attempt.start, shape=shape, on_progress=on_progress,
-                                cancel=cancel, settings=attempt.settings, budget=attempt.budget)
+                                cancel=cancel, settings=attempt.settings, budget=attempt.budget,
+                                screening=screening)
     except SolveCancelled as exc:
         raise GaitFailure("cancelled", str(exc)) from exc
     report = solution.report

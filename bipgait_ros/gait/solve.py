@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -81,6 +82,55 @@ class Budget:
 
 
 @dataclass(frozen=True)
+class Screening:
+    """Constraint screening (issue 12; docs/SOLVER.md, "Constraint screening").
+
+    IPOPT sees the equalities and only the inequality rows near their bounds at the
+    start (and, for a warm start, at the optimum it was moved from: moving an optimum
+    to another speed rescales its times, which moves the forces away from their bounds
+    where the new optimum finds them again): of the ~3260 inequality rows of a cycle, 30 or so are active at an optimum
+    and 400-1000 lie within 0.1 of a bound (rows are scaled: torques by their limits,
+    forces by the weight, clearances by 5 cm, angles in rad). Each KKT factorisation is
+    then 2.5-3x cheaper. After a solve every row is evaluated: where a dropped row is
+    violated, it and the rows near their bounds there are added and IPOPT restarts warm
+    from the point it reached, for at most ``rounds`` rounds, and then on the whole
+    problem. A result with no dropped row violated is a KKT point of the whole NLP (the
+    dropped rows hold with zero multipliers); the 1 kHz verification judges it as any.
+    """
+
+    margin: float = 0.1
+    """Scaled distance to a bound under which an inequality row is imposed."""
+    joint_margin: float = 0.3
+    """The same for the joint bounds, rad: the splines' angles swing further between
+    neighbouring speeds than the other rows move (0.25 rad past a bound 0.16 rad away,
+    0.3 -> 0.25 m/s, when screened at 0.1)."""
+    rounds: int = 3
+
+    def rows(self, nlp: GaitNLP, g: list, imposed=None, lam_g=None) -> np.ndarray:
+        """The rows to impose at points whose constraint values are ``g`` (a list): the
+        equalities, the rows within ``margin`` of a bound or violated at any of them, the
+        rows active in ``lam_g`` (ACTIVE_MULTIPLIER), and those ``imposed`` already."""
+        keep = nlp.lbg == nlp.ubg
+        margin = np.where(nlp.g_family == "joint_bounds", self.joint_margin, self.margin)
+        for values in g:
+            keep |= np.minimum(values - nlp.lbg, nlp.ubg - values) < margin
+        if lam_g is not None and lam_g.size:  # IPOPT's multipliers are never exactly zero
+            keep |= np.abs(lam_g) > ACTIVE_MULTIPLIER * np.max(np.abs(lam_g))
+        if imposed is not None:
+            keep[imposed] = True
+        return np.flatnonzero(keep)
+
+
+ACTIVE_MULTIPLIER = 1e-5
+"""A row whose multiplier exceeds this share of the largest one is imposed as active."""
+
+SCREENING = Screening()
+
+SCREENED_SOLVERS = 16
+"""IPOPT instances kept per solver for screened row sets (a few milliseconds to build)."""
+
+
+@dataclass(frozen=True)
 class Progress:
     """What a running solve reports once per IPOPT iteration."""
 
@@ -144,20 +194,23 @@ class SolveCancelled(RuntimeError):
 class _IterationCallback(ca.Callback):
     """IPOPT's intermediate callback: progress reports and cooperative cancellation."""
 
-    def __init__(self, nlp: GaitNLP):
+    def __init__(self, nlp: GaitNLP, rows=None):
         ca.Callback.__init__(self)
-        self.nx, self.ng = nlp.n_z, len(nlp.lbg)
-        self.lbg, self.ubg = nlp.lbg, nlp.ubg
+        rows = slice(None) if rows is None else rows
+        self.nx = nlp.n_z
+        self.lbg, self.ubg = nlp.lbg[rows], nlp.ubg[rows]
+        self.ng = len(self.lbg)
         self.cost_scale = nlp.cost_scale
         self.on_progress: Callable[[Progress], None] | None = None
         self.cancel: threading.Event | None = None
         self.budget: Budget | None = None
-        self.iteration = 0
+        self.iteration = self.offset = 0
         self.started = time.perf_counter()
         self.construct("iteration_callback", {})
 
-    def reset(self, on_progress, cancel, budget=None):
-        self.on_progress, self.cancel, self.budget = on_progress, cancel, budget
+    def reset(self, on_progress, cancel, budget=None, offset: int = 0):
+        """``offset``: iterations of earlier screening rounds, counted on in progress reports."""
+        self.on_progress, self.cancel, self.budget, self.offset = on_progress, cancel, budget, offset
         self.iteration = 0
         self.started = time.perf_counter()
 
@@ -189,7 +242,8 @@ class _IterationCallback(ca.Callback):
             g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
             violation = float(np.max(np.concatenate([self.lbg - g, g - self.ubg, [0.0]])))
             cost = float(arg[ca.nlpsol_out().index("f")]) * self.cost_scale
-            self.on_progress(Progress(self.iteration, cost, violation, time.perf_counter() - self.started))
+            self.on_progress(Progress(self.offset + self.iteration, cost, violation,
+                                      time.perf_counter() - self.started))
         stop = self.cancel is not None and self.cancel.is_set()
         # the first call reports IPOPT's iteration 0
         over = self.budget is not None and self.budget.exceeded(self.iteration - 1,
@@ -208,6 +262,10 @@ class GaitSolver:
         self.nlp = nlp or GaitNLP(robot, options, kind=kind)
         self.derivatives = StructuredDerivatives(self.nlp, compile_dir)
         self._callback = _IterationCallback(self.nlp)
+        # f and g apart: IPOPT evaluates f alone at line-search trial points
+        self._f_g = tuple(ca.Function(f"nlp_{k}", [self.nlp.nlp["x"], self.nlp.nlp["p"]], [self.nlp.nlp[k]])
+                          for k in ("f", "g"))
+        self._screened: OrderedDict = OrderedDict()
         self._ipopt = {
             "print_level": 0,
             "tol": options.tol,
@@ -224,17 +282,41 @@ class GaitSolver:
         self.setup_time_s = time.perf_counter() - started
         self._lock = threading.Lock()
 
+    def _ipopt_options(self, key: WarmSettings | None) -> dict:
+        ipopt = dict(self._ipopt)
+        if key is not None:
+            ipopt.update(max_iter=min(self.options.max_iter, WARM_MAX_ITER), **key.ipopt_options())
+        return ipopt
+
     def _ipopt_solver(self, settings: WarmSettings | None) -> ca.Function:
         """IPOPT with the cold settings (None, or a warm start without multipliers) or
         ``settings``' warm-start options."""
         key = settings if settings is not None and settings.multipliers else None
         if key not in self._solvers:
-            ipopt = dict(self._ipopt)
-            if key is not None:
-                ipopt.update(max_iter=min(self.options.max_iter, WARM_MAX_ITER), **key.ipopt_options())
             name = "gait" if key is None else f"gait_warm{len(self._solvers)}"
-            self._solvers[key] = ca.nlpsol(name, "ipopt", self.nlp.nlp, {"ipopt": ipopt, **self._common})
+            self._solvers[key] = ca.nlpsol(name, "ipopt", self.nlp.nlp,
+                                           {"ipopt": self._ipopt_options(key), **self._common})
         return self._solvers[key]
+
+    def _screened_solver(self, settings: WarmSettings | None, rows: np.ndarray):
+        """(IPOPT, its iteration callback) on the NLP restricted to the constraint ``rows``."""
+        key = (settings if settings is not None and settings.multipliers else None, rows.tobytes())
+        if key in self._screened:
+            self._screened.move_to_end(key)
+            return self._screened[key]
+        nlp, derivatives = self.derivatives.restricted(self._f_g, rows)
+        callback = _IterationCallback(self.nlp, rows)
+        solver = ca.nlpsol(f"gait_screened{len(self._screened)}", "ipopt", nlp,
+                           {"ipopt": self._ipopt_options(key[0]), "print_time": False,
+                            "iteration_callback": callback, **derivatives})
+        self._screened[key] = (solver, callback)
+        if len(self._screened) > SCREENED_SOLVERS:
+            self._screened.popitem(last=False)
+        return solver, callback
+
+    def constraint_values(self, z, p) -> np.ndarray:
+        """g of the whole NLP at ``z``."""
+        return np.array(self._f_g[1](z, p)).ravel()
 
     def cold_guess(self, speed: float, shape: GuessShape = GuessShape()) -> np.ndarray:
         return self.nlp.lift(initial_guess(self.nlp, speed, shape), speed)
@@ -248,6 +330,7 @@ class GaitSolver:
         cancel: threading.Event | None = None,
         settings: WarmSettings = WARM_PRIMAL_DUAL,
         budget: Budget | None = None,
+        screening: Screening | None = None,
     ) -> GaitSolution:
         """Solve at ``speed`` from ``warm_start`` (an earlier solution, started as
         ``settings`` say) or a cold guess; stop at ``budget`` if given.
@@ -258,7 +341,7 @@ class GaitSolver:
             raise ValueError(f"speed must be a positive finite number, got {speed}")
         if not self.nlp.kind.periodic:
             raise ValueError(f"solve() is for cycle steps; this solver's NLP is a {self.nlp.kind.name} step")
-        multipliers = None
+        multipliers, also_near = None, ()
         if warm_start is not None:
             if warm_start.options != self.options or len(warm_start.z) != self.nlp.n_z:
                 raise ValueError("the warm start was solved with other options (knots, split, ...)")
@@ -268,44 +351,95 @@ class GaitSolver:
                 origin += " (plain guess)"
             elif warm_start.lam_g is not None and warm_start.lam_x is not None:
                 multipliers = (warm_start.lam_x, warm_start.lam_g)
+            if screening is not None:
+                also_near = (self.constraint_values(warm_start.z, warm_start.speed),)
         else:
             z0, origin = self.cold_guess(speed, shape), f"cold guess {shape}"
         return self.solve_parameters(speed, z0, origin, multipliers, on_progress, cancel, speed=speed,
-                                     settings=settings, budget=budget)
+                                     settings=settings, budget=budget, screening=screening, also_near=also_near)
 
     def solve_parameters(self, p, z0, origin: str, multipliers=None, on_progress=None, cancel=None,
                          speed: float | None = None, settings: WarmSettings = WARM_PRIMAL_DUAL,
-                         budget: Budget | None = None) -> GaitSolution:
+                         budget: Budget | None = None, screening: Screening | None = None,
+                         also_near=()) -> GaitSolution:
         """IPOPT from z0 at NLP parameter ``p`` (any kind of step); ``multipliers`` =
         (lam_x, lam_g) of an earlier solve switch to the warm-start ``settings``. At
         ``budget`` the solve stops (status User_Requested_Stop, said in the report's
-        message).
+        message). With ``screening``, IPOPT sees only the constraint rows it selects
+        (:class:`Screening`) at z0 and at the points whose constraint values are
+        ``also_near``, in rounds until no dropped row is violated.
 
         Raises :class:`SolveCancelled` if ``cancel`` is set during the solve.
         """
-        extra = {} if multipliers is None else {"lam_x0": multipliers[0], "lam_g0": multipliers[1]}
-        with self._lock:  # one IPOPT run at a time per solver object (and one instance per settings)
-            solver = self._solver if multipliers is None else self._ipopt_solver(settings)
-            self._callback.reset(on_progress, cancel, budget)
-            started = time.perf_counter()
-            sol = solver(x0=z0, p=p, lbx=self.nlp.lbz, ubx=self.nlp.ubz,
-                         lbg=self.nlp.lbg, ubg=self.nlp.ubg, **extra)
-            elapsed = time.perf_counter() - started
-            stats = solver.stats()
-        status = stats["return_status"]
+        budget = budget or Budget()
+        rows, rounds, z, lam = None, [], np.asarray(z0, dtype=float), multipliers
+        if screening is not None:
+            rows = screening.rows(self.nlp, [self.constraint_values(z, p)] + list(also_near),
+                                  lam_g=None if lam is None else lam[1])
+        while True:
+            left = Budget(None if budget.iterations is None else budget.iterations - sum(r["iterations"] for r in rounds),
+                          None if budget.seconds is None else budget.seconds - sum(r["solve_s"] for r in rounds))
+            sol, stats, elapsed = self._run(p, z, lam, settings, rows, on_progress, cancel, left,
+                                            offset=sum(r["iterations"] for r in rounds))
+            rounds.append({"rows": len(self.nlp.lbg) if rows is None else len(rows), "status": stats["return_status"],
+                           "iterations": int(stats["iter_count"]), "solve_s": elapsed,
+                           "evaluation_s": sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_"))})
+            z = np.array(sol["x"]).ravel()
+            lam_g = np.array(sol["lam_g"]).ravel()
+            if rows is not None:
+                lam_g = _scattered(lam_g, rows, len(self.nlp.lbg))
+            lam = (np.array(sol["lam_x"]).ravel(), lam_g)
+            if rows is None or stats["return_status"] not in IPOPT_SUCCESS:
+                break
+            g = self.constraint_values(z, p)
+            dropped = np.setdiff1d(np.arange(len(g)), rows)
+            tol = self.options.tol  # as far as IPOPT relaxes the bounds of the imposed rows
+            violated = dropped[(g[dropped] < self.nlp.lbg[dropped] - tol) | (g[dropped] > self.nlp.ubg[dropped] + tol)]
+            rounds[-1]["violated"] = int(violated.size)
+            if violated.size == 0:
+                break
+            # a dropped row crossed its bound: impose it and the rows near theirs now, and go
+            # on from here; past the last round, the whole problem
+            rows = None if len(rounds) >= screening.rounds else screening.rows(self.nlp, [g], imposed=rows)
+            if lam is not None and settings is not None and not settings.multipliers:
+                settings = WARM_PRIMAL_DUAL
+        status = rounds[-1]["status"]
         if status == "User_Requested_Stop" and cancel is not None and cancel.is_set():
-            raise SolveCancelled(f"solve ({origin}) cancelled after {stats['iter_count']} iterations")
+            raise SolveCancelled(f"solve ({origin}) cancelled after {sum(r['iterations'] for r in rounds)} iterations")
         report = SolverReport(
             name="ipopt", status=status, success=status in IPOPT_SUCCESS,
-            iterations=int(stats["iter_count"]), solve_time_s=elapsed, setup_time_s=self.setup_time_s,
-            evaluation_time_s=sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_")),
+            iterations=sum(r["iterations"] for r in rounds), solve_time_s=sum(r["solve_s"] for r in rounds),
+            setup_time_s=self.setup_time_s, evaluation_time_s=sum(r["evaluation_s"] for r in rounds),
             message=f"stopped at its budget of {budget}"
-            if status == "User_Requested_Stop" and budget is not None else "",
+            if status == "User_Requested_Stop" and budget != Budget() else "",
         )
-        z = np.array(sol["x"]).ravel()
+        notes = {} if screening is None else {"screening": rounds}
         if speed is None:  # a non-periodic step: its mean speed, l_s / step time
             durations = z[: len(self.nlp.phase_keys)]
             speed = float(self.nlp.boundary(np.asarray(p, dtype=float))["l_s"]) / float(durations.sum())
-        return GaitSolution(speed, z, report, self.options, origin,
-                            lam_x=np.array(sol["lam_x"]).ravel(), lam_g=np.array(sol["lam_g"]).ravel(),
+        return GaitSolution(speed, z, report, self.options, origin, lam_x=lam[0], lam_g=lam[1], notes=notes,
                             parameters=None if self.nlp.kind.periodic else np.asarray(p, dtype=float))
+
+    def _run(self, p, z0, multipliers, settings, rows, on_progress, cancel, budget: Budget, offset: int):
+        """One IPOPT run on the whole NLP (``rows`` None) or on its ``rows``."""
+        extra = {} if multipliers is None else {
+            "lam_x0": multipliers[0], "lam_g0": multipliers[1] if rows is None else multipliers[1][rows]}
+        key = None if multipliers is None else settings
+        with self._lock:  # one IPOPT run at a time per solver object (and one instance per settings)
+            if rows is None:
+                solver, callback = self._ipopt_solver(key), self._callback
+            else:
+                solver, callback = self._screened_solver(key, rows)
+            callback.reset(on_progress, cancel, budget, offset)
+            lbg, ubg = (self.nlp.lbg, self.nlp.ubg) if rows is None else (self.nlp.lbg[rows], self.nlp.ubg[rows])
+            started = time.perf_counter()
+            sol = solver(x0=z0, p=p, lbx=self.nlp.lbz, ubx=self.nlp.ubz, lbg=lbg, ubg=ubg, **extra)
+            elapsed = time.perf_counter() - started
+            return sol, solver.stats(), elapsed
+
+
+def _scattered(values, rows, n) -> np.ndarray:
+    """A vector of length ``n``, ``values`` at ``rows``, zero elsewhere."""
+    out = np.zeros(n)
+    out[rows] = values
+    return out
