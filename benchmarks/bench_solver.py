@@ -17,9 +17,15 @@ Modes:
               from the seed table, untimed), from the bounded step's own guess (steps.py).
 0.1 m/s away is the faster neighbour below 0.8 m/s (0.5 -> 0.4) and the slower above
 (1.2 -> 1.3). A run that exceeds --timeout is recorded as not finished within it.
+With --screening off,on the warm and seed modes run twice, on the whole NLP and with
+constraint screening (solve.Screening, the library's default for warm starts; its
+shared derivatives are built in the set-up, as the node's workers do); cold solves and
+transitions are never screened.
 
     .venv/bin/python benchmarks/bench_solver.py --repeats 5 --out benchmarks/results/solver.json
     .venv/bin/python benchmarks/bench_solver.py --solvers ipopt --speeds 0.45,1.25 --modes cold,seed
+    .venv/bin/python benchmarks/bench_solver.py --solvers ipopt --speeds 0.4,0.45,1.25,1.3 --modes warm,seed \
+        --screening off,on --out benchmarks/results/solver_screening.json
 """
 from __future__ import annotations
 
@@ -41,19 +47,22 @@ def neighbour(speed: float) -> float:
     return round(speed + 0.1 if speed < 0.8 else speed - 0.1, 6)
 
 
-def one_run(solver_name: str, speed: float, mode: str) -> dict:
+def one_run(solver_name: str, speed: float, mode: str, screened: bool) -> dict:
     from bipgait_ros.gait.nlp import GaitOptions
     from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
     from bipgait_ros.gait.seeds import find_seed_table
     from bipgait_ros.gait.slsqp import SlsqpSolver
-    from bipgait_ros.gait.solve import GaitSolver
+    from bipgait_ros.gait.solve import SCREENING, GaitSolver
     from bipgait_ros.model.robot import load_robot
     from bipgait_ros.service.settings import packaged_robot_file
 
     robot = load_robot(packaged_robot_file())
     started = time.perf_counter()
     solver = (SlsqpSolver if solver_name == "slsqp" else GaitSolver)(robot, GaitOptions())
+    if screened:
+        solver.prepare_screening()
     setup = time.perf_counter() - started
+    screening = SCREENING if screened else None
     ipopt = solver if solver_name == "ipopt" else GaitSolver(robot, GaitOptions())
     seeds = None
     if mode in ("seed", "warm", "transition"):
@@ -76,11 +85,12 @@ def one_run(solver_name: str, speed: float, mode: str) -> dict:
                 return {"setup_s": setup, "failure": str(exc)}
             rep, verified, j = exc.solution.report, False, None
         return _row(setup, rep, verified, j, time.perf_counter() - started)
-    warm = solve_and_verify(ipopt, neighbour(speed), seeds=seeds).solution if mode == "warm" else None
+    warm = solve_and_verify(ipopt, neighbour(speed), seeds=seeds, screening=screening).solution \
+        if mode == "warm" else None
     started = time.perf_counter()
     try:  # a failed warm start is reported as such, not retried cold
         result = solve_and_verify(solver, speed, warm_start=warm, retry_cold=False,
-                                  seeds=seeds if mode == "seed" else None)
+                                  seeds=seeds if mode == "seed" else None, screening=screening)
         rep, verified, j = result.solution.report, True, result.cycle.figures["J"]
     except GaitFailure as exc:
         if exc.solution is None:
@@ -110,22 +120,26 @@ def main() -> int:
     ap.add_argument("--speeds", default="0.4,1.3")
     ap.add_argument("--modes", default="cold,warm,seed,transition", help=f"some of {','.join(MODES)}")
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per run (default 1800)")
+    ap.add_argument("--screening", default="off", help="off, on or off,on: warm and seed modes with and "
+                    "without constraint screening")
     ap.add_argument("--out", help="write the results as JSON here")
-    ap.add_argument("--one", nargs=3, metavar=("SOLVER", "SPEED", "MODE"), help=argparse.SUPPRESS)
+    ap.add_argument("--one", nargs=4, metavar=("SOLVER", "SPEED", "MODE", "SCREENED"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
-        print(json.dumps(one_run(args.one[0], float(args.one[1]), args.one[2])))
+        print(json.dumps(one_run(args.one[0], float(args.one[1]), args.one[2], args.one[3] == "on")))
         return 0
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
     load_start = os.getloadavg()[0]
     results = []
     for solver_name in args.solvers.split(","):
         for speed in (float(v) for v in args.speeds.split(",")):
-            for mode in args.modes.split(","):
+            for mode, screening in ((m, sc) for m in args.modes.split(",") for sc in args.screening.split(",")
+                                    if sc == "off" or (m in ("warm", "seed") and solver_name == "ipopt")):
                 runs = []
                 for _ in range(args.repeats):
                     try:
-                        proc = subprocess.run([sys.executable, __file__, "--one", solver_name, str(speed), mode],
+                        proc = subprocess.run([sys.executable, __file__, "--one", solver_name, str(speed), mode,
+                                               screening],
                                               capture_output=True, text=True, env=env, timeout=args.timeout)
                     except subprocess.TimeoutExpired:
                         runs.append({"failure": f"not finished within {args.timeout:.0f} s"})
@@ -133,7 +147,7 @@ def main() -> int:
                     runs.append(json.loads(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0
                                 else {"failure": proc.stderr[-500:]})
                 ok = [r for r in runs if "solve_s" in r]
-                row = {"solver": solver_name, "speed": speed, "mode": mode, "runs": runs}
+                row = {"solver": solver_name, "speed": speed, "mode": mode, "screening": screening, "runs": runs}
                 if ok:
                     row.update({k: statistics.median(r[k] for r in ok)
                                 for k in ("setup_s", "solve_s", "total_s", "iterations")})
@@ -147,7 +161,7 @@ def main() -> int:
                 results.append(row)
                 per_it = (f"  eval {row['evaluation_ms_per_iteration']:5.1f} + rest "
                           f"{row['rest_ms_per_iteration']:5.1f} ms/it" if "evaluation_ms_per_iteration" in row else "")
-                print(f"{solver_name:6s} {speed:4.2f} m/s {mode:10s}: "
+                print(f"{solver_name:6s} {speed:4.2f} m/s {mode:10s} {'screened' if screening == 'on' else 'whole':8s}: "
                       + (f"setup {row['setup_s']:6.2f} s  solve {row['solve_s']:7.3f} s "
                          f"(with verification {row['total_s']:6.3f})  "
                          f"{row['iterations']:6.0f} it{per_it}  verified {row['verified']}/{len(runs)}"

@@ -58,15 +58,17 @@ class Attempt:
     start: GaitSolution | None   # an earlier optimum, moved to the speed; None: the cold guess
     settings: WarmSettings = WARM_SETTINGS
     budget: Budget | None = None  # None: the solver's own limit (WARM_MAX_ITER warm, else max_iter)
+    screened: bool = False        # IPOPT on the rows near their bounds (solve.Screening)
 
 
 def warm_attempts(warm_start: GaitSolution | None, seeded: list[GaitSolution], speed: float) -> list[Attempt]:
     """The warm starts to try, in order, before the cold guess: the seed table's entry
     (``seeded[0]``: for a table speed its own optimum, between two the neighbour the
     table's sweep came from), the cached neighbour ``warm_start``, the table's other
-    neighbour (``seeded[1:]``), each with WARM_SETTINGS (:func:`_settings`) and stopped at WARM_BUDGET; then
-    the first of them once more with WARM_SETTINGS_ALT (another path of iterates from the
-    same start) and WARM_LAST_BUDGET, as a cold solve can take minutes.
+    neighbour (``seeded[1:]``), each with WARM_SETTINGS, screened (:func:`_settings`) and
+    stopped at WARM_BUDGET; then the first of them once more with WARM_SETTINGS_ALT on the
+    whole NLP (another path of iterates from the same start) and WARM_LAST_BUDGET, as a
+    cold solve can take minutes.
 
     The table comes first even when the neighbour is nearer: from neighbours 0.02 m/s
     below a speed the warm start took 39-115 iterations or did not finish where the
@@ -74,16 +76,18 @@ def warm_attempts(warm_start: GaitSolution | None, seeded: list[GaitSolution], s
     optima = seeded[:1] + ([warm_start] if warm_start is not None else []) + seeded[1:]
     if not optima:
         return []
-    return ([Attempt(s, _settings(s, speed), WARM_BUDGET) for s in optima]
+    return ([Attempt(s, *_settings(s, speed)) for s in optima]
             + [Attempt(optima[0], WARM_SETTINGS_ALT, WARM_LAST_BUDGET)])
 
 
-def _settings(start: GaitSolution, speed: float) -> WarmSettings:
-    """WARM_SETTINGS, except from an optimum at the speed itself (a table speed): pushes of
-    1e-9 give that optimum back as it is (0-1 iterations), so the cycle's boundary states
-    are the ones the packaged steps were solved between (to 1e-9; pushes of 1e-6 moved
-    them beyond that and no packaged step was served)."""
-    return WARM_PRIMAL_DUAL if abs(start.speed - speed) < 1e-9 else WARM_SETTINGS
+def _settings(start: GaitSolution, speed: float) -> tuple[WarmSettings, Budget, bool]:
+    """(WARM_SETTINGS, WARM_BUDGET, screened), except from an optimum at the speed itself
+    (a table speed): pushes of 1e-9 on the whole NLP give that optimum back as it is (0-2
+    iterations), so the cycle's boundary states are the ones the packaged steps were
+    solved between (to 1e-9; pushes of 1e-6, or screening, moved them beyond that and no
+    packaged step was served)."""
+    at_speed = abs(start.speed - speed) < 1e-9
+    return (WARM_PRIMAL_DUAL if at_speed else WARM_SETTINGS), WARM_BUDGET, not at_speed
 
 
 def solve_and_verify(
@@ -121,14 +125,14 @@ def solve_and_verify(
     seeded = seeds.warm_starts(solver.options, speed) if seeds is not None and seeds.covers(speed) else []
     chain = warm_attempts(warm_start, seeded, speed)
     if not retry_cold and chain:
-        chain = [Attempt(chain[0].start, chain[0].settings)]
+        chain = [Attempt(chain[0].start, chain[0].settings, screened=chain[0].screened)]
     else:
         chain.append(Attempt(None, budget=None))
     tried, failed = [], []
     for attempt in chain:
         try:
             result = _solve_once(solver, speed, attempt, shape, on_progress, cancel,
-                                 screening if attempt.start is not None else None)
+                                 screening if attempt.screened else None)
         except GaitFailure as exc:
             if exc.reason == "cancelled":
                 raise

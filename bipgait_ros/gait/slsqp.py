@@ -62,9 +62,10 @@ class SlsqpSolver:
 
     def solve(self, speed: float, warm_start: GaitSolution | None = None, shape: GuessShape = GuessShape(),
               on_progress: Callable[[Progress], None] | None = None,
-              cancel: threading.Event | None = None, settings=None, budget=None) -> GaitSolution:
-        """As :meth:`GaitSolver.solve`; ``settings`` and ``budget`` (IPOPT's warm-start
-        settings and iteration budget) do not apply to SLSQP and are ignored."""
+              cancel: threading.Event | None = None, settings=None, budget=None, screening=None) -> GaitSolution:
+        """As :meth:`GaitSolver.solve`; ``settings``, ``budget`` and ``screening`` (IPOPT's
+        warm-start settings, iteration budget and constraint screening) do not apply to
+        SLSQP and are ignored."""
         if not math.isfinite(speed) or speed <= 0.0:
             raise ValueError(f"speed must be a positive finite number, got {speed}")
         pr = self.problem

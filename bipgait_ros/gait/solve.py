@@ -314,6 +314,12 @@ class GaitSolver:
             self._screened.popitem(last=False)
         return solver, callback
 
+    def prepare_screening(self) -> None:
+        """Builds what every screened solve shares (the derivatives of the whole NLP's f
+        and g that ``ca.nlpsol`` asks for, ~0.7 s once per solver), so that the first
+        screened solve does not wait for it."""
+        self._screened_solver(None, np.flatnonzero(self.nlp.lbg == self.nlp.ubg))
+
     def constraint_values(self, z, p) -> np.ndarray:
         """g of the whole NLP at ``z``."""
         return np.array(self._f_g[1](z, p)).ravel()

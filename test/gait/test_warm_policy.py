@@ -27,11 +27,13 @@ def test_chain_tries_the_table_then_the_neighbour_then_the_other_entry_then_othe
         (seeded[1], WARM_SETTINGS, WARM_BUDGET), (seeded[0], WARM_SETTINGS_ALT, WARM_LAST_BUDGET)]
     assert [(a.start, a.settings, a.budget) for a in warm_attempts(neighbour, [], 0.42)] == [
         (neighbour, WARM_SETTINGS, WARM_BUDGET), (neighbour, WARM_SETTINGS_ALT, WARM_LAST_BUDGET)]
+    assert [a.screened for a in chain] == [True, True, True, False]  # the last on the whole NLP
     assert warm_attempts(None, [], 0.42) == []
     # at a table speed its optimum starts with pushes of 1e-9: it comes back unchanged,
     # and with it the boundary states the packaged steps were solved between
     (at_table,) = table.warm_starts(solver.options, 1.3)
     assert warm_attempts(None, [at_table], 1.3)[0].settings == WARM_PRIMAL_DUAL
+    assert not warm_attempts(None, [at_table], 1.3)[0].screened
     # solver policy stays out of the options that key the cache, the table and the steps
     assert options_sha256(solver.options) == table.options_sha256
 
