@@ -45,17 +45,24 @@ def test_rows_are_the_equalities_the_near_rows_the_active_and_the_imposed(solver
     assert free[20] in SCREENING.rows(nlp, [g, g2]) and free[20] not in SCREENING.rows(nlp, [g])
 
 
-def test_a_screened_warm_start_reaches_the_whole_nlps_optimum(solver, table, whole):
-    start = table.warm_start(solver.options, 1.2)
-    screened = solver.solve(1.25, warm_start=start, settings=WARM_SETTINGS, screening=SCREENING)
-    assert screened.report.success and whole.report.success
+@pytest.mark.parametrize("start_speed, speed", ((1.2, 1.25), (0.5, 0.4), (1.2, 1.3)))
+def test_a_screened_warm_start_reaches_the_whole_nlps_optimum(solver, table, whole, start_speed, speed):
+    """Between table speeds (1.25 m/s) and 0.1 m/s from the start (0.4, 1.3 m/s, where the
+    table holds the best verified optimum found: the same J)."""
+    start = table.warm_start(solver.options, start_speed)
+    screened = solver.solve(speed, warm_start=start, settings=WARM_SETTINGS, screening=SCREENING)
+    if speed == 1.25:
+        reference = sample_and_verify(solver.nlp, whole).figures["J"]
+    else:
+        reference = table.J[int(np.argmin(np.abs(table.speeds - speed)))]
+    assert screened.report.success
     (only,) = screened.notes["screening"]  # one round: nothing dropped was crossed
     assert only["violated"] == 0
-    assert only["rows"] < len(solver.nlp.lbg) / 3  # ~700 of 3378 rows
-    assert violations(solver, screened, 1.25) == 0
+    assert only["rows"] < len(solver.nlp.lbg) / 3  # 540-1040 of 3378 rows
+    assert violations(solver, screened, speed) == 0
     cycle = sample_and_verify(solver.nlp, screened)
     assert cycle.verification["passed"]
-    assert cycle.figures["J"] == pytest.approx(sample_and_verify(solver.nlp, whole).figures["J"], rel=1e-6)
+    assert cycle.figures["J"] == pytest.approx(reference, rel=1e-6)
     # multipliers for the whole NLP (zero on the dropped rows), so the result warm-starts anything
     assert screened.lam_g.shape == (len(solver.nlp.lbg),)
     assert np.sum(screened.lam_g != 0.0) <= only["rows"]
