@@ -161,7 +161,8 @@ def main() -> int:
                 results.append(row)
                 per_it = (f"  eval {row['evaluation_ms_per_iteration']:5.1f} + rest "
                           f"{row['rest_ms_per_iteration']:5.1f} ms/it" if "evaluation_ms_per_iteration" in row else "")
-                print(f"{solver_name:6s} {speed:4.2f} m/s {mode:10s} {'screened' if screening == 'on' else 'whole':8s}: "
+                nlp = "screened" if screening == "on" else "whole"
+                print(f"{solver_name:6s} {speed:4.2f} m/s {mode:10s} {nlp:8s}: "
                       + (f"setup {row['setup_s']:6.2f} s  solve {row['solve_s']:7.3f} s "
                          f"(with verification {row['total_s']:6.3f})  "
                          f"{row['iterations']:6.0f} it{per_it}  verified {row['verified']}/{len(runs)}"

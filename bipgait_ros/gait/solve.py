@@ -383,10 +383,10 @@ class GaitSolver:
             rows = screening.rows(self.nlp, [self.constraint_values(z, p)] + list(also_near),
                                   lam_g=None if lam is None else lam[1])
         while True:
-            left = Budget(None if budget.iterations is None else budget.iterations - sum(r["iterations"] for r in rounds),
-                          None if budget.seconds is None else budget.seconds - sum(r["solve_s"] for r in rounds))
-            sol, stats, elapsed = self._run(p, z, lam, settings, rows, on_progress, cancel, left,
-                                            offset=sum(r["iterations"] for r in rounds))
+            done, spent = sum(r["iterations"] for r in rounds), sum(r["solve_s"] for r in rounds)
+            left = Budget(None if budget.iterations is None else budget.iterations - done,
+                          None if budget.seconds is None else budget.seconds - spent)
+            sol, stats, elapsed = self._run(p, z, lam, settings, rows, on_progress, cancel, left, offset=done)
             rounds.append({"rows": len(self.nlp.lbg) if rows is None else len(rows), "status": stats["return_status"],
                            "iterations": int(stats["iter_count"]), "solve_s": elapsed,
                            "evaluation_s": sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_"))})
@@ -407,7 +407,7 @@ class GaitSolver:
             # a dropped row crossed its bound: impose it and the rows near theirs now, and go
             # on from here; past the last round, the whole problem
             rows = None if len(rounds) >= screening.rounds else screening.rows(self.nlp, [g], imposed=rows)
-            if lam is not None and settings is not None and not settings.multipliers:
+            if not settings.multipliers:  # the next round starts from this one's primal-dual point
                 settings = WARM_PRIMAL_DUAL
         status = rounds[-1]["status"]
         if status == "User_Requested_Stop" and cancel is not None and cancel.is_set():
