@@ -13,7 +13,9 @@ process and everything it starts:
 
 Fixtures: ``ros_env`` (the environment to hand a child process: the full environment,
 as STACK.md asks), ``bipgait_node`` (a ``.venv/bin/bipgait_node`` process for the
-session), ``ros_node`` (an rclpy node in the pytest process) and ``call_get_gait``.
+session), ``ros_node`` (an rclpy node in the pytest process) and ``call_get_gait``;
+``solved``, the session's `bipgait solve` runs (the gait tests' and, for its verified
+0.4 m/s gait, the service tests'); the walk planner's fixtures.
 Tests that need no ROS never touch rclpy: it is imported inside the fixtures only.
 """
 from __future__ import annotations
@@ -23,6 +25,7 @@ import shutil
 import signal
 import socket
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -36,6 +39,8 @@ CLI_EXE = VENV / "bin" / "bipgait"
 FASTDDS_EXE = VENV / "bin" / "fastdds"
 NODE_PARAMS = REPO / "config" / "bipgait_node.yaml"
 GET_GAIT = "/bipgait/get_gait"
+PAPER = "paper"
+"""The key of ``solved``'s third run: 0.4 m/s cold with --formulation paper."""
 
 # --- DDS confinement, at import time ------------------------------------------------
 _DOMAIN_PORT_BASE = 32768  # domain_coordinator's scheme: hold port BASE + domain id
@@ -270,6 +275,30 @@ def robot():
     from bipgait_ros.model.robot import load_robot
 
     return load_robot()
+
+
+@pytest.fixture(scope="session")
+def solved(tmp_path_factory):
+    """{run: (exit code, stdout, stderr, output dir)} of `bipgait solve` at 0.4 m/s cold
+    (--no-seeds, from guess.py) with the defaults and with the paper's formulation (key
+    PAPER), and at 1.3 m/s from the packaged seed table, all in parallel in their own
+    processes. 1.3 m/s is not solved cold here: with the gait-quality defaults that solve
+    took over 10 minutes of CPU on an idle core (2026-12-17), and two cold runs end in
+    different local optima (RESULTS.md); 0.4 m/s cold takes 1-2 minutes. Session-wide
+    (not in test/gait/conftest.py) so that test/service reuses its 0.4 m/s gait instead
+    of solving the same cold start again."""
+    root = tmp_path_factory.mktemp("solve")
+    runs = {0.4: ("--speed", "0.4", "--no-seeds"), 1.3: ("--speed", "1.3"),
+            PAPER: ("--speed", "0.4", "--formulation", "paper", "--no-seeds")}
+    procs = {v: subprocess.Popen([sys.executable, "-m", "bipgait_ros.cli", "solve", *args,
+                                  "--out", str(root / f"v{v}")],
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for v, args in runs.items()}
+    out = {}
+    for v, proc in procs.items():
+        stdout, stderr = proc.communicate(timeout=1500)
+        out[v] = (proc.returncode, stdout, stderr, root / f"v{v}")
+    return out
 
 
 @pytest.fixture(scope="session")

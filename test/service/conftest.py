@@ -1,8 +1,10 @@
 """Fixtures of the ROS-free service tests: a known verified gait and a fake solver pool.
 
-``solved_04`` solves 0.4 m/s once (default settings, in this process) and keeps the
-solution in pytest's cache folder; later sessions reuse it while it still loads
-(same model, same options) and verifies, else they solve again.
+``solved_04`` is the verified 0.4 m/s gait on the default settings, kept in pytest's
+cache folder; later sessions reuse it while it still loads (same model, same options)
+and verifies. Without it (a fresh clone, as in CI) it is the cold 0.4 m/s solve of the
+session's `bipgait solve` run (``solved``, test/conftest.py), re-verified here, rather
+than the same cold solve a second time in this process.
 """
 from __future__ import annotations
 
@@ -15,7 +17,7 @@ from pathlib import Path
 import pytest
 
 @pytest.fixture(scope="session")
-def solved_04(pytestconfig):
+def solved_04(pytestconfig, request):
     """(GaitSolution, GaitCycle) at 0.4 m/s, verified, default ServiceSettings options."""
     from bipgait_ros.export.files import SolutionFileError, read_solution
     from bipgait_ros.gait.nlp import GaitNLP
@@ -29,23 +31,26 @@ def solved_04(pytestconfig):
     cache = getattr(pytestconfig, "cache", None)  # None under -p no:cacheprovider
     folder = Path(cache.mkdir("bipgait_service")) if cache else Path(tempfile.mkdtemp())
     stored = folder / "solution_v0400.json"
-    try:
-        solution = read_solution(stored, robot.source_sha256, options)
+
+    def load(path):
+        solution = read_solution(path, robot.source_sha256, options)
         if len(solution.z) != nlp.n_z:
             raise SolutionFileError("the NLP changed size")
         cycle = sample_and_verify(nlp, solution)
         if not cycle.verification["passed"]:
             raise SolutionFileError("no longer passes verification")
-    except SolutionFileError:
-        from bipgait_ros.gait.pipeline import solve_and_verify
-        from bipgait_ros.gait.solve import GaitSolver
+        return solution, cycle
 
+    try:
+        return load(stored)
+    except SolutionFileError:
         from bipgait_ros.export.files import write_solution
 
-        result = solve_and_verify(GaitSolver(robot, options, nlp=nlp), 0.4)
-        solution, cycle = result.solution, result.cycle
+        code, _, stderr, out = request.getfixturevalue("solved")[0.4]
+        assert code == 0, stderr
+        solution, cycle = load(out / "solution.json")
         write_solution(stored, solution, robot.source_sha256)
-    return solution, cycle
+        return solution, cycle
 
 
 class FakePool:
