@@ -1,8 +1,10 @@
-"""Shared fixtures of the gait tests: a solver with the packaged seed table (the
-session's `bipgait solve` runs, ``solved``, are in test/conftest.py)."""
+"""Shared fixtures of the gait tests: a solver with the packaged seed table, and the
+paper's formulation at coarse knots solved at 1.3 m/s (the session's `bipgait solve`
+runs, ``solved``, are in test/conftest.py)."""
 import pytest
 
 from bipgait_ros.gait.nlp import GaitOptions
+from bipgait_ros.gait.pipeline import solve_and_verify
 from bipgait_ros.gait.seeds import find_seed_table
 from bipgait_ros.gait.solve import GaitSolver
 from bipgait_ros.model.robot import load_robot
@@ -22,3 +24,15 @@ def table(solver):
                               f"({note}): regenerate it with `bipgait seeds --out bipgait_ros/data/seeds`"
     return table
 
+
+COARSE_PAPER = GaitOptions.paper(knots_ds=4, knots_ss=6, quadrature_per_interval=5)
+"""The reference of test_variants.py and test_quality.py (their COARSE: longer intervals,
+more Gauss points), solved once for both at 1.3 m/s."""
+
+
+@pytest.fixture(scope="session")
+def paper_coarse(robot):
+    """The verified optimum (GaitResult) of COARSE_PAPER at 1.3 m/s from the cold guess:
+    the baseline both test_variants.py and test_quality.py compare with (one solve for
+    the two modules; each checks that its own COARSE options are these)."""
+    return solve_and_verify(GaitSolver(robot, COARSE_PAPER), 1.3)

@@ -42,13 +42,13 @@ def solve(robot, **fields):
 
 
 @pytest.fixture(scope="module")
-def paper_full(robot):
-    return solve_full(robot)
-
-
-@pytest.fixture(scope="module")
-def paper(paper_full):
-    return paper_full[0]
+def paper(paper_coarse):
+    """The paper's formulation at COARSE, solved once for this module and test_variants.py
+    (conftest.py)."""
+    assert paper_coarse.solution.options == GaitOptions.paper(**COARSE)
+    assert paper_coarse.solution.speed == SPEED
+    assert paper_coarse.cycle.verification["passed"], paper_coarse.cycle.verification["failures"]
+    return paper_coarse.cycle
 
 
 def swing_heights(robot, cycle):

@@ -18,8 +18,11 @@ COARSE = dict(knots_ds=4, knots_ss=6, quadrature_per_interval=5)  # longer inter
 
 
 @pytest.fixture(scope="module")
-def default(robot):
-    return solve_and_verify(GaitSolver(robot, GaitOptions.paper(**COARSE)), SPEED)
+def default(paper_coarse):
+    """The paper's formulation at COARSE, shared with test_quality.py (conftest.py)."""
+    assert paper_coarse.solution.options == GaitOptions.paper(**COARSE)
+    assert paper_coarse.solution.speed == SPEED
+    return paper_coarse
 
 
 def test_torque_optimal_split_never_costs_more_torque(robot, default):
