@@ -16,7 +16,7 @@ from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, FAMILIES, STOP_STEP, 
 from bipgait_ros.gait.pipeline import GaitFailure
 from bipgait_ros.gait.phases import Phases
 from bipgait_ros.gait.step_cache import StepStore, packaged_step_dir
-from bipgait_ros.gait.steps import BoundaryState, Step, StepSolvers, rest_stance, transition_problem
+from bipgait_ros.gait.steps import BoundaryState, Step, rest_stance, transition_problem
 from bipgait_ros.gait.transitions import SWAP
 from bipgait_ros.gait.verify import TOLERANCES
 from bipgait_ros.gait.walk import JUNCTION_FAMILIES, Walk, WalkError, WalkPlanner, parse_plan
@@ -25,10 +25,13 @@ from bipgait_ros.model.robot import load_robot
 
 
 @pytest.fixture(scope="module")
-def solved():
-    """The cycles from the packaged seed table (0-1 iterations each), the transition solved."""
-    planner = WalkPlanner(StepSolvers(load_robot()), store=StepStore(None, packaged=()))
-    a, b = planner.cycle(0.4), planner.cycle(0.5)
+def solved(walk_planner):
+    """The cycles from the packaged seed table (0-1 iterations each: the session's
+    walk_planner's, with its solvers, rather than the same set-up and solves again), the
+    transition solved (a planner without stored steps)."""
+    planner = WalkPlanner(walk_planner.solvers, store=StepStore(None, packaged=()))
+    a, b = walk_planner.cycle(0.4), walk_planner.cycle(0.5)
+    planner.cycles.update({0.4: a, 0.5: b})
     return planner.solvers, a, b, planner.transition(0.4, 0.5)
 
 
