@@ -7,24 +7,12 @@ pytest.importorskip("mujoco")
 
 
 @pytest.fixture(scope="session")
-def served(robot):
+def served(walk_planner):
     """speed -> the verified gait with the default options (GaitResult), as ``bipgait
     solve`` and the node get it: re-solved from the packaged seed table's entry (0-1
-    iterations) and re-verified on the 1 kHz grid; solved once per speed and session."""
-    from bipgait_ros.gait.nlp import GaitOptions
-    from bipgait_ros.gait.pipeline import solve_and_verify
-    from bipgait_ros.gait.seeds import find_seed_table
-    from bipgait_ros.gait.solve import GaitSolver
-
-    solver = GaitSolver(robot, GaitOptions())
-    table, _ = find_seed_table(robot.source_sha256, solver.options, solver.nlp)
-    results = {}
-
-    def get(speed: float):
-        if speed not in results:
-            results[speed] = solve_and_verify(solver, speed, seeds=table)
-        return results[speed]
-    return get
+    iterations) and re-verified on the 1 kHz grid; solved once per speed and session, by
+    the session's walk planner (test/conftest.py), whose cycles are these."""
+    return walk_planner.cycle
 
 
 @pytest.fixture(scope="session")
