@@ -1,6 +1,8 @@
 """Shared fixtures of the gait tests: a solver with the packaged seed table, and the
 paper's formulation at coarse knots solved at 1.3 m/s (the session's `bipgait solve`
 runs, ``solved``, are in test/conftest.py)."""
+import dataclasses
+
 import pytest
 
 from bipgait_ros.gait.nlp import GaitOptions
@@ -36,3 +38,16 @@ def paper_coarse(robot):
     the baseline both test_variants.py and test_quality.py compare with (one solve for
     the two modules; each checks that its own COARSE options are these)."""
     return solve_and_verify(GaitSolver(robot, COARSE_PAPER), 1.3)
+
+
+@pytest.fixture(scope="session")
+def from_paper_coarse(paper_coarse):
+    """``start(options)``: paper_coarse's optimum as the warm start of a solver of
+    ``options``, COARSE_PAPER with one option changed (the same knots, so the same
+    unknowns; its multipliers are dropped, as the constraints differ). Used where it
+    reaches the optimum of the cold guess (the same J to 1e-9 in a fraction of the
+    iterations; see the tests that use it); a failed warm start falls back to the cold
+    guess (solve_and_verify's retry_cold)."""
+    def start(options: GaitOptions):
+        return dataclasses.replace(paper_coarse.solution, options=options, lam_x=None, lam_g=None)
+    return start

@@ -7,7 +7,6 @@ Every option is switched on alone on top of the paper's formulation, at coarse k
 within the 2 N tolerance between check points, the swing toe 0.5 mm into the obstacle.
 The full-resolution defaults are checked on `bipgait solve`'s output (test_solve.py).
 """
-import dataclasses
 import subprocess
 import sys
 
@@ -30,25 +29,22 @@ PAPER_COARSE_J = 6547.105266863882
 c433f25, the same COARSE options): the paper preset must give it back."""
 
 
-def solve_full(robot, from_paper=None, **fields):
+def solve_full(robot, start=None, **fields):
     """(cycle, solution, nlp) of the paper's formulation with ``fields`` changed: from the
-    cold guess, or warm from ``from_paper``, the paper's optimum (a GaitSolution of the
-    same knots, so the same unknowns; its multipliers are dropped, the constraints
-    differ). Warm where that reaches the cold guess's optimum, in fewer iterations: on
-    2026-12-18 the same J to 1e-9 for the clearance profile (65 iterations, not 310),
-    without its back-off (45, not 215) and the contact back-off (11, not 162); from the
-    paper's optimum the longer double support did not converge in 3000 iterations. A
-    failed warm start falls back to the cold guess (solve_and_verify's retry_cold)."""
+    cold guess, or warm from ``start(options)`` (from_paper_coarse, conftest.py: the
+    paper's optimum). Warm where that reaches the cold guess's optimum in fewer
+    iterations: on 2026-12-18 the same J to 1e-9 for the clearance profile (65
+    iterations, not 310), without its back-off (45, not 215), the contact back-off (11,
+    not 162) and the force bound (70, not 123); from the paper's optimum the longer
+    double support did not converge in 3000 iterations, so it starts cold."""
     solver = GaitSolver(robot, GaitOptions.paper(**COARSE, **fields))
-    warm = None if from_paper is None else dataclasses.replace(from_paper, options=solver.options,
-                                                               lam_x=None, lam_g=None)
-    result = solve_and_verify(solver, SPEED, warm_start=warm)
+    result = solve_and_verify(solver, SPEED, warm_start=start and start(solver.options))
     assert result.cycle.verification["passed"], result.cycle.verification["failures"]
     return result.cycle, result.solution, solver.nlp
 
 
-def solve(robot, from_paper=None, **fields):
-    return solve_full(robot, from_paper, **fields)[0]
+def solve(robot, start=None, **fields):
+    return solve_full(robot, start, **fields)[0]
 
 
 @pytest.fixture(scope="module")
@@ -80,10 +76,10 @@ def test_paper_preset_reproduces_the_former_optimum(paper):
 
 
 @pytest.fixture(scope="module")
-def profile(robot, paper_coarse):
+def profile(robot, from_paper_coarse):
     """The paper's formulation with the defaults' clearance profile (height, windows, back-off)."""
     o = GaitOptions()
-    return solve(robot, paper_coarse.solution, swing_clearance="profile", clearance_height=o.clearance_height,
+    return solve(robot, from_paper_coarse, swing_clearance="profile", clearance_height=o.clearance_height,
                  clearance_window=o.clearance_window, clearance_backoff=o.clearance_backoff)
 
 
@@ -115,13 +111,13 @@ def clearance_margin(robot, cycle) -> float:
     return float((heights[:, up] / ramp[up]).min() - o.clearance_height)
 
 
-def test_clearance_backoff_raises_the_swing_foot_where_the_clearance_is_active(robot, paper_coarse, profile):
+def test_clearance_backoff_raises_the_swing_foot_where_the_clearance_is_active(robot, from_paper_coarse, profile):
     """The back-off is what the NLP adds to the profile's height at its check instants:
     without it the swing heel sits on the profile where the clearance binds (in the
     touch-down ramp at 1.3 m/s) and may dip below it between the instants; with it the
     foot passes the back-off higher there, and the 1 kHz grid shows no violation."""
     o = GaitOptions()
-    bare = solve(robot, paper_coarse.solution, swing_clearance="profile", clearance_height=o.clearance_height,
+    bare = solve(robot, from_paper_coarse, swing_clearance="profile", clearance_height=o.clearance_height,
                  clearance_window=o.clearance_window, clearance_backoff=0.0)
     assert clearance_margin(robot, bare) == pytest.approx(0.0, abs=2e-4)
     assert clearance_margin(robot, profile) == pytest.approx(o.clearance_backoff, abs=2e-4)
@@ -135,12 +131,12 @@ def contact_margins(robot, solution, nlp) -> float:
     return float(g[rows].min() * robot.weight)
 
 
-def test_contact_backoff_leaves_no_violation_on_the_fine_grid(robot, paper_coarse):
+def test_contact_backoff_leaves_no_violation_on_the_fine_grid(robot, from_paper_coarse):
     """The NLP keeps 5 N to spare at its instants and the 1 kHz grid shows no violation.
     (At 1.3 m/s the paper's contact constraints are not active at its instants; where
     they are, 0.4 m/s, test_solve.py compares the paper's 0.93 N of friction violation
     with the defaults' none.)"""
-    cycle, solution, nlp = solve_full(robot, paper_coarse.solution, contact_backoff=5.0)
+    cycle, solution, nlp = solve_full(robot, from_paper_coarse, contact_backoff=5.0)
     violations = cycle.verification["max_violation"]
     assert violations["friction"] == 0.0 and violations["unilaterality"] == 0.0
     assert contact_margins(robot, solution, nlp) >= 5.0 - 1e-5
@@ -158,9 +154,9 @@ def test_minimum_double_support(robot, paper):
     assert paper.t_ds < bound
 
 
-def test_peak_normal_force_bound(robot, paper):
+def test_peak_normal_force_bound(robot, paper, from_paper_coarse):
     bound = 2.2
-    cycle = solve(robot, max_normal_force=bound, contact_backoff=5.0)
+    cycle = solve(robot, from_paper_coarse, max_normal_force=bound, contact_backoff=5.0)
     assert normal_force(cycle).max() <= bound * robot.weight
     assert cycle.verification["max_violation"]["normal_force"] == 0.0
     assert normal_force(paper).max() > bound * robot.weight

@@ -25,8 +25,11 @@ def default(paper_coarse):
     return paper_coarse
 
 
-def test_torque_optimal_split_never_costs_more_torque(robot, default):
-    result = solve_and_verify(GaitSolver(robot, GaitOptions.paper(force_split="torque_optimal", **COARSE)), SPEED)
+def test_torque_optimal_split_never_costs_more_torque(robot, default, from_paper_coarse):
+    # warm from the pseudo-inverse's optimum (conftest.py): on 2026-12-18 the cold guess's
+    # optimum to 1e-9 in J, in 15 iterations instead of 110
+    solver = GaitSolver(robot, GaitOptions.paper(force_split="torque_optimal", **COARSE))
+    result = solve_and_verify(solver, SPEED, warm_start=from_paper_coarse(solver.options))
     assert result.cycle.verification["passed"]
     # the torque-optimal point of the DS solution line minimises u^T W u pointwise, so
     # its optimum cannot be worse than the pseudo-inverse's (up to solver tolerance)
