@@ -1,8 +1,8 @@
 """The gait server end to end: real node processes, real DDS on loopback, real files.
 
 Solves are slow (tens of seconds): the session's node solves 0.4 m/s cold once (while
-`bipgait solve` solves the same in parallel, to compare figures), 0.5 warm, 0.45 warm
-(for the concurrent clients); other tests reuse those. Fault tests use nodes of their
+`bipgait solve` solves the same in parallel, to compare figures), 0.5 warm, 0.6 from
+the seed table (for the concurrent clients); other tests reuse those. Fault tests use nodes of their
 own (other names, other directories).
 """
 from __future__ import annotations
@@ -270,7 +270,11 @@ def test_replay_republishes_the_recorded_messages(gait_04, ros_node, ros_env, ve
 
 
 def test_eight_concurrent_clients_mixed_cached_and_new(gait_05, ros_env, venv_bin, bipgait_node):
-    speeds = [0.4, 0.5, 0.45, 0.4, 0.45, 0.5, 0.45, 0.4]
+    # the new speed is a seed-table speed (0-1 IPOPT iterations), as in
+    # test/faults/test_concurrency.py: the node's concurrency is under test, and 0.45 m/s,
+    # warm from a cached neighbour, made this test wait on the solver
+    new_speed = 0.6
+    speeds = [0.4, 0.5, new_speed, 0.4, new_speed, 0.5, new_speed, 0.4]
     t0 = time.monotonic()
     procs = [subprocess.Popen([str(venv_bin / "bipgait"), "request", "--speed", str(v),
                                "--timeout", str(SOLVE_TIMEOUT)], env=ros_env,
@@ -282,15 +286,15 @@ def test_eight_concurrent_clients_mixed_cached_and_new(gait_05, ros_env, venv_bi
         outs.append(out)
         done_at.append(time.monotonic() - t0)
         assert p.returncode == 0, out
-    cached = [o for v, o in zip(speeds, outs) if v != 0.45]
-    new = [o for v, o in zip(speeds, outs) if v == 0.45]
+    cached = [o for v, o in zip(speeds, outs) if v != new_speed]
+    new = [o for v, o in zip(speeds, outs) if v == new_speed]
     assert all("from_cache: true" in o for o in cached)
     assert sum("from_cache: false" in o for o in new) >= 1
     assert all("success: true" in o for o in outs)
     step = {o.split("step_length: ")[1].split()[0] for o in new}
     assert len(step) == 1  # the same gait for every client of the new speed
     log = bipgait_node.output()
-    assert log.count("solving 0.450 m/s") == 1  # solved once
+    assert log.count(f"solving {new_speed:.3f} m/s") == 1  # solved once
     assert bipgait_node.popen.poll() is None
 
 
