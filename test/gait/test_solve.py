@@ -195,13 +195,15 @@ def test_out_of_range_speed_is_refused_with_the_valid_range(tmp_path):
 
 
 def test_infeasible_request_fails_with_a_reason(tmp_path):
-    """Torque limits far too low for a 105 kg robot: no gait exists."""
+    """Torque limits far too low for a 105 kg robot: no gait exists. (IPOPT does not prove
+    it infeasible within 150 iterations either: on 2026-12-18 --max-iter 150 ended as this
+    does, exit 5, Maximum_Iterations_Exceeded, after 5 s of iterations instead of 1.)"""
     data = yaml.safe_load(packaged_robot_file().read_text())
     data["limits"]["torque"] = {"hip": 5.0, "knee": 5.0, "ankle": 5.0}
     robot_file = tmp_path / "weak.yaml"
     robot_file.write_text(yaml.safe_dump(data))
     proc = subprocess.run(bipgait("solve", "--speed", "0.4", "--out", str(tmp_path / "weak"),
-                                  "--robot", str(robot_file), "--max-iter", "150"),
+                                  "--robot", str(robot_file), "--max-iter", "30"),
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode in (4, 5), proc.stderr
     assert "infeasible" in proc.stderr or "solver failure" in proc.stderr
