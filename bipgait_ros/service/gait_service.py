@@ -474,8 +474,10 @@ class GaitService:
             flight.task_id, future = self._pool.submit(
                 key.speed, warm.solution if warm else None,
                 on_progress=lambda p, f=flight: self._progress(f, p))
+        # the worker's chain picks the start (the seed table first), so say what it was given
         self._log(logging.INFO, f"solving {key} "
-                  + (f"warm from {fmt_speed(warm.key.speed)} m/s" if warm else "cold"))
+                  + (f"(cached neighbour for its warm starts: {fmt_speed(warm.key.speed)} m/s)" if warm
+                     else "(no cached neighbour: from the seed table, else the cold guess)"))
         future.add_done_callback(
             lambda fut, f=flight: self._background(self._finish, f, fut.result()))
 
