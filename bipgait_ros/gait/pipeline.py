@@ -6,7 +6,7 @@ thing about the same solve.
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 from bipgait_ros.gait.cycle import GaitCycle
@@ -65,7 +65,7 @@ def warm_attempts(warm_start: GaitSolution | None, seeded: list[GaitSolution], s
     """The warm starts to try, in order, before the cold guess: the seed table's entry
     (``seeded[0]``: for a table speed its own optimum, between two the neighbour the
     table's sweep came from), the cached neighbour ``warm_start``, the table's other
-    neighbour (``seeded[1:]``), each with WARM_SETTINGS, screened (:func:`_settings`) and
+    neighbour (``seeded[1:]``), each with WARM_SETTINGS, screened (:func:`_first_try`) and
     stopped at WARM_BUDGET; then the first of them once more with WARM_SETTINGS_ALT on the
     whole NLP (another path of iterates from the same start) and WARM_LAST_BUDGET, as a
     cold solve can take minutes.
@@ -76,18 +76,19 @@ def warm_attempts(warm_start: GaitSolution | None, seeded: list[GaitSolution], s
     optima = seeded[:1] + ([warm_start] if warm_start is not None else []) + seeded[1:]
     if not optima:
         return []
-    return ([Attempt(s, *_settings(s, speed)) for s in optima]
+    return ([_first_try(s, speed) for s in optima]
             + [Attempt(optima[0], WARM_SETTINGS_ALT, WARM_LAST_BUDGET)])
 
 
-def _settings(start: GaitSolution, speed: float) -> tuple[WarmSettings, Budget, bool]:
-    """(WARM_SETTINGS, WARM_BUDGET, screened), except from an optimum at the speed itself
-    (a table speed): pushes of 1e-9 on the whole NLP give that optimum back as it is (0-2
-    iterations), so the cycle's boundary states are the ones the packaged steps were
-    solved between (to 1e-9; pushes of 1e-6, or screening, moved them beyond that and no
-    packaged step was served)."""
-    at_speed = abs(start.speed - speed) < 1e-9
-    return (WARM_PRIMAL_DUAL if at_speed else WARM_SETTINGS), WARM_BUDGET, not at_speed
+def _first_try(start: GaitSolution, speed: float) -> Attempt:
+    """``start`` with WARM_SETTINGS, screened, stopped at WARM_BUDGET; except from an
+    optimum at the speed itself (a table speed): pushes of 1e-9 on the whole NLP give that
+    optimum back as it is (0-2 iterations), so the cycle's boundary states are the ones the
+    packaged steps were solved between (to 1e-9; pushes of 1e-6, or screening, moved them
+    beyond that and no packaged step was served)."""
+    if abs(start.speed - speed) < 1e-9:
+        return Attempt(start, WARM_PRIMAL_DUAL, WARM_BUDGET)
+    return Attempt(start, WARM_SETTINGS, WARM_BUDGET, screened=True)
 
 
 def solve_and_verify(
@@ -125,7 +126,7 @@ def solve_and_verify(
     seeded = seeds.warm_starts(solver.options, speed) if seeds is not None and seeds.covers(speed) else []
     chain = warm_attempts(warm_start, seeded, speed)
     if not retry_cold and chain:
-        chain = [Attempt(chain[0].start, chain[0].settings, screened=chain[0].screened)]
+        chain = [replace(chain[0], budget=None)]
     else:
         chain.append(Attempt(None, budget=None))
     tried, failed = [], []

@@ -86,12 +86,13 @@ class Screening:
     """Constraint screening (issue 12; docs/SOLVER.md, "Constraint screening").
 
     IPOPT sees the equalities and only the inequality rows near their bounds at the
-    start (and, for a warm start, at the optimum it was moved from: moving an optimum
-    to another speed rescales its times, which moves the forces away from their bounds
-    where the new optimum finds them again): of the ~3260 inequality rows of a cycle, 30 or so are active at an optimum
-    and 400-1000 lie within 0.1 of a bound (rows are scaled: torques by their limits,
-    forces by the weight, clearances by 5 cm, angles in rad). Each KKT factorisation is
-    then 2.5-3x cheaper. After a solve every row is evaluated: where a dropped row is
+    start (and, for a warm start, at the optimum it was moved from: moving an optimum to
+    another speed rescales its times, which moves the forces away from their bounds where
+    the new optimum finds them again): of the ~3260 inequality rows of a cycle, 30 or so
+    are active at an optimum and 400-1000 lie within 0.1 of a bound (rows are scaled:
+    torques by their limits, forces by the weight, clearances by 5 cm, angles in rad).
+    IPOPT's own work per iteration is then 4.5-8x smaller, an iteration ~2.5x cheaper
+    (docs/SOLVER.md). After a solve every row is evaluated: where a dropped row is
     violated, it and the rows near their bounds there are added and IPOPT restarts warm
     from the point it reached, for at most ``rounds`` rounds, and then on the whole
     problem. A result with no dropped row violated is a KKT point of the whole NLP (the
@@ -282,6 +283,12 @@ class GaitSolver:
         self.setup_time_s = time.perf_counter() - started
         self._lock = threading.Lock()
 
+    @staticmethod
+    def _instance_key(settings: WarmSettings | None) -> WarmSettings | None:
+        """Which IPOPT instance runs ``settings``: None, the cold one, also for a warm start
+        without multipliers."""
+        return settings if settings is not None and settings.multipliers else None
+
     def _ipopt_options(self, key: WarmSettings | None) -> dict:
         ipopt = dict(self._ipopt)
         if key is not None:
@@ -291,7 +298,7 @@ class GaitSolver:
     def _ipopt_solver(self, settings: WarmSettings | None) -> ca.Function:
         """IPOPT with the cold settings (None, or a warm start without multipliers) or
         ``settings``' warm-start options."""
-        key = settings if settings is not None and settings.multipliers else None
+        key = self._instance_key(settings)
         if key not in self._solvers:
             name = "gait" if key is None else f"gait_warm{len(self._solvers)}"
             self._solvers[key] = ca.nlpsol(name, "ipopt", self.nlp.nlp,
@@ -300,7 +307,7 @@ class GaitSolver:
 
     def _screened_solver(self, settings: WarmSettings | None, rows: np.ndarray):
         """(IPOPT, its iteration callback) on the NLP restricted to the constraint ``rows``."""
-        key = (settings if settings is not None and settings.multipliers else None, rows.tobytes())
+        key = (self._instance_key(settings), rows.tobytes())
         if key in self._screened:
             self._screened.move_to_end(key)
             return self._screened[key]
