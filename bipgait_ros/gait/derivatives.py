@@ -32,6 +32,7 @@ import tempfile
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 from bipgait_ros.gait.nlp import GaitNLP
 
@@ -51,6 +52,8 @@ def default_compile_dir() -> Path:
 
 def compile_functions(functions: list[ca.Function], directory: Path | None = None):
     """The functions compiled to C and loaded back, or None if no compiler worked.
+    A loaded function's derivatives are those compiled beside it under CasADi's names
+    (``adj1_<name>``: its reverse mode); it has no others.
 
     The shared object is named after the SHA-256 of the generated source, so a changed
     model, option or CasADi version compiles anew; it is written under a temporary name
@@ -117,47 +120,76 @@ class StructuredDerivatives:
         rest_hessian = ca.Function("rest_hessian", [z, p, lam_f, lam_g],
                                    [ca.hessian(lam_f * f0 + ca.dot(lam_g, g0), z)[0]])
 
-        blocks = []
-        for model in dict.fromkeys(models):  # one pair of blocks per phase model
+        # the instants' output rows the criterion uses (the cost density, eq. 59)
+        criterion_rows = {model: set() for model in models}
+        out_row = 0
+        for key, model in zip(keys, models):
+            n, n_out = nlp.lifted[key]["n"], nlp.instant[model].size1_out(0)
+            weights = np.array(ca.densify(e[0, out_row:out_row + n * n_out])).reshape(n, n_out)
+            criterion_rows[model] |= set(np.flatnonzero(np.any(weights != 0.0, axis=0)).tolist())
+            out_row += n * n_out
+        criterion_rows = {model: sorted(rows) for model, rows in criterion_rows.items()}
+
+        blocks, light = [], []
+        for model in dict.fromkeys(models):  # the blocks of each phase model
             instant = nlp.instant[model]
             a = ca.SX.sym("a", instant.size1_in(0))
             o = instant(a)
             mu = ca.SX.sym("mu", o.numel())
+            o_f = o[criterion_rows[model]]
             blocks += [ca.Function("jac_" + model, [a], [o, ca.jacobian(o, a)]),
                        ca.Function("hes_" + model, [a, mu], [ca.hessian(ca.dot(mu, o), a)[0]])]
+            # values alone (g of a screened NLP), and the criterion's rows with their
+            # Jacobian (grad f): a fraction of the full Jacobian's work
+            values = ca.Function("val_" + model, [a], [o])
+            # with its reverse mode, which nlpsol asks for (nlp_grad)
+            light += [values, values.reverse(1), ca.Function("crit_" + model, [a], [o_f, ca.jacobian(o_f, a)])]
+        # two libraries: the Hessian blocks take ~15 s to compile, the light ones a second
         built = compile_functions(blocks, compile_dir) if compile else None
-        self.compiled = built is not None
+        built_light = compile_functions(light, compile_dir) if built else None
+        self.compiled = built is not None and built_light is not None
         if compile and not self.compiled:
             logging.getLogger(__name__).warning(
                 "could not compile the derivative blocks (no C compiler, or %s not writable): "
                 "they run in CasADi's virtual machine, several times slower", compile_dir or default_compile_dir())
-        blocks = dict(zip([b.name() for b in blocks], built or blocks))
+        blocks = dict(zip([b.name() for b in blocks + light],
+                          (built + built_light) if self.compiled else blocks + light))
 
         x, pm = ca.MX.sym("x", nlp.n_z), ca.MX.sym("p", nlp.n_p)
         mf, mg = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
         f0, gf0, g0, jg0 = rest(x, pm)
         s, offset = affine(pm)
         hess = rest_hessian(x, pm, mf, mg)
-        o_parts, d_parts, arg_row, out_row = [], [], 0, 0
+        o_parts, v_parts, j_blocks, arg_row, out_row = [], [], [], 0, 0
+        f_val, grad = f0, gf0
         for key, model in zip(keys, models):  # per phase: its rows of S (arguments) and columns of E (outputs)
             n, n_a, n_out = nlp.lifted[key]["n"], nlp.instant[model].size1_in(0), nlp.instant[model].size1_out(0)
             rows = slice(arg_row, arg_row + n * n_a)
             s_ph = s[rows, :]
             cols = list(range(out_row, out_row + n * n_out))
+            e_f = ca.MX(e[0, [out_row + i * n_out + r for i in range(n) for r in criterion_rows[model]]])
             arg_row, out_row = arg_row + n * n_a, out_row + n * n_out
             a_ph = ca.reshape(ca.mtimes(s_ph, x) + offset[rows], n_a, n)
             out, jac = blocks["jac_" + model].map(n)(a_ph)
             o_parts.append(ca.vec(out))
-            d_parts.append(ca.mtimes(ca.diagcat(*ca.horzsplit(jac, n_a)), s_ph))
+            v_parts.append(ca.vec(blocks["val_" + model].map(n)(a_ph)))
+            j_blocks += ca.horzsplit(jac, n_a)
+            out_f, jac_f = blocks["crit_" + model].map(n)(a_ph)
+            f_val = f_val + ca.mtimes(e_f, ca.vec(out_f))
+            grad = grad + ca.mtimes(s_ph.T, ca.mtimes(ca.diagcat(*ca.horzsplit(jac_f, n_a)).T, e_f.T))
             mu_ph = ca.mtimes(ca.MX(big_e[:, cols].T), mg) + mf * ca.MX(e[:, cols].T)  # the instants' multipliers
             h_blocks = blocks["hes_" + model].map(n)(a_ph, ca.reshape(mu_ph, n_out, n))
             hess = hess + ca.mtimes(s_ph.T, ca.mtimes(ca.diagcat(*ca.horzsplit(h_blocks, n_a)), s_ph))
-        o_val, d = ca.vertcat(*o_parts), ca.vertcat(*d_parts)
-        self.grad_f = ca.Function("nlp_grad_f", [x, pm], [f0 + ca.mtimes(ca.MX(e), o_val),
-                                                         gf0 + ca.mtimes(d.T, ca.MX(e.T))],
-                                  ["x", "p"], ["f", "grad_f_x"])
+        # jac g = dg/dz + (E blkdiag(J_i)) S: E first, as it keeps 40 % of the instants'
+        # output rows (a screened NLP 10 %), 2-3x cheaper than forming blkdiag(J_i) S
+        o_val, j_diag = ca.vertcat(*o_parts), ca.diagcat(*j_blocks)
+        # what restricted() selects rows of
+        self._x, self._p, self._big_e = x, pm, big_e
+        self.g = ca.Function("nlp_g", [x, pm], [g0 + ca.mtimes(ca.MX(big_e), ca.vertcat(*v_parts))], ["x", "p"], ["g"])
+        self._jac_parts = (g0, jg0, o_val, j_diag, s)
+        self.grad_f = ca.Function("nlp_grad_f", [x, pm], [f_val, grad], ["x", "p"], ["f", "grad_f_x"])
         self.jac_g = ca.Function("nlp_jac_g", [x, pm], [g0 + ca.mtimes(ca.MX(big_e), o_val),
-                                                       jg0 + ca.mtimes(ca.MX(big_e), d)],
+                                                       jg0 + ca.mtimes(ca.mtimes(ca.MX(big_e), j_diag), s)],
                                  ["x", "p"], ["g", "jac_g_x"])
         self.hess_lag = ca.Function("nlp_hess_l", [x, pm, mf, mg], [ca.triu(hess)],
                                     ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
@@ -166,24 +198,33 @@ class StructuredDerivatives:
         """The derivative options of ``ca.nlpsol`` that make IPOPT use these functions."""
         return {"grad_f": self.grad_f, "jac_g": self.jac_g, "hess_lag": self.hess_lag}
 
-    def restricted(self, f_g: tuple, rows) -> tuple[ca.Function, dict]:
-        """The NLP with only the constraint ``rows`` of g (constraint screening, SOLVER.md):
-        its (f, g) function from ``f_g`` (the whole NLP's functions x, p -> f and
-        x, p -> g) and the derivative options of ``ca.nlpsol``.
+    def restricted(self, f_g: tuple, rows=None) -> tuple[ca.Function, dict]:
+        """The NLP with only the constraint ``rows`` of g (constraint screening, SOLVER.md;
+        None: all of them) for ``ca.nlpsol``: its (f, g) function and the derivative options.
 
-        Built from the whole NLP's functions by selecting rows (the Jacobian's) and
-        scattering multipliers (the Hessian's), so building one costs milliseconds once
-        the derivatives of ``f_g`` exist (CasADi caches them in those functions).
+        ``f_g`` are the whole NLP's SX functions x, p -> f and x, p -> g. The whole NLP's
+        g comes from the compiled value blocks (0.3 instead of 1.8 ms per call); a
+        restricted one's from the SX g, whose derivative (the ~0.7 s nlpsol needs for its
+        nlp_grad) CasADi builds once and keeps, where a new graph over the value blocks
+        costs ~25 ms per set of rows, as much as its cheaper calls save in a warm solve.
+        The Jacobian's rows are selected before the products (only their share is
+        computed) and the Hessian's multipliers scattered, so building one costs
+        milliseconds.
         """
+        x, p = self._x, self._p
+        if rows is None:
+            nlp = ca.Function("nlp", [x, p], [f_g[0](x, p), self.g(x, p)], ["x", "p"], ["f", "g"])
+            return nlp, self.nlpsol_options()
         rows = [int(r) for r in rows]
         n_g, n_r = self.jac_g.size1_out(0), len(rows)
-        x, p = ca.MX.sym("x", self.jac_g.size1_in(0)), ca.MX.sym("p", self.jac_g.size1_in(1))
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_r)
         scatter = ca.DM(ca.Sparsity.triplet(n_g, n_r, rows, list(range(n_r))), 1.0)
-        f, g = f_g[0](x, p), f_g[1](x, p)
-        g_all, jac = self.jac_g(x, p)
-        nlp = ca.Function("nlp", [x, p], [f, g[rows]], ["x", "p"], ["f", "g"])
-        jac_g = ca.Function("nlp_jac_g", [x, p], [g_all[rows], jac[rows, :]], ["x", "p"], ["g", "jac_g_x"])
+        e_rows = ca.MX(self._big_e[rows, :])
+        g0, jg0, o_val, j_diag, s = self._jac_parts
+        nlp = ca.Function("nlp", [x, p], [f_g[0](x, p), f_g[1](x, p)[rows]], ["x", "p"], ["f", "g"])
+        jac_g = ca.Function("nlp_jac_g", [x, p], [g0[rows] + ca.mtimes(e_rows, o_val),
+                                                  jg0[rows, :] + ca.mtimes(ca.mtimes(e_rows, j_diag), s)],
+                            ["x", "p"], ["g", "jac_g_x"])
         hess_lag = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g],
                                [self.hess_lag(x, p, lam_f, ca.mtimes(scatter, lam_g))],
                                ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])

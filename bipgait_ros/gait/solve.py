@@ -27,6 +27,10 @@ WARM_MAX_ITER = 400
 """A warm start converges in tens of iterations; past this it is abandoned for a cold one."""
 
 
+NLPSOL_OPTIONS = {"print_time": False, "calc_lam_p": False}
+"""calc_lam_p off: nothing reads the speed's multiplier."""
+
+
 @dataclass(frozen=True)
 class WarmSettings:
     """How IPOPT starts from an earlier optimum (docs/SOLVER.md, "Robust warm starts").
@@ -276,8 +280,7 @@ class GaitSolver:
         }
         # Every IPOPT instance shares the derivatives assembled from per-instant blocks
         # (derivatives.py); one instance per set of warm-start settings, made when first used.
-        self._common = {"print_time": False, "iteration_callback": self._callback,
-                        **self.derivatives.nlpsol_options()}
+        self._common = {**NLPSOL_OPTIONS, "iteration_callback": self._callback}
         self._solvers: dict[WarmSettings | None, ca.Function] = {}
         self._solver = self._ipopt_solver(None)
         self.setup_time_s = time.perf_counter() - started
@@ -301,8 +304,9 @@ class GaitSolver:
         key = self._instance_key(settings)
         if key not in self._solvers:
             name = "gait" if key is None else f"gait_warm{len(self._solvers)}"
-            self._solvers[key] = ca.nlpsol(name, "ipopt", self.nlp.nlp,
-                                           {"ipopt": self._ipopt_options(key), **self._common})
+            nlp, derivatives = self.derivatives.restricted(self._f_g)
+            self._solvers[key] = ca.nlpsol(name, "ipopt", nlp,
+                                           {"ipopt": self._ipopt_options(key), **self._common, **derivatives})
         return self._solvers[key]
 
     def _screened_solver(self, settings: WarmSettings | None, rows: np.ndarray):
@@ -314,7 +318,7 @@ class GaitSolver:
         nlp, derivatives = self.derivatives.restricted(self._f_g, rows)
         callback = _IterationCallback(self.nlp, rows)
         solver = ca.nlpsol(f"gait_screened{len(self._screened)}", "ipopt", nlp,
-                           {"ipopt": self._ipopt_options(key[0]), "print_time": False,
+                           {"ipopt": self._ipopt_options(key[0]), **NLPSOL_OPTIONS,
                             "iteration_callback": callback, **derivatives})
         self._screened[key] = (solver, callback)
         if len(self._screened) > SCREENED_SOLVERS:
@@ -329,7 +333,7 @@ class GaitSolver:
 
     def constraint_values(self, z, p) -> np.ndarray:
         """g of the whole NLP at ``z``."""
-        return np.array(self._f_g[1](z, p)).ravel()
+        return np.array(self.derivatives.g(z, p)).ravel()
 
     def cold_guess(self, speed: float, shape: GuessShape = GuessShape()) -> np.ndarray:
         return self.nlp.lift(initial_guess(self.nlp, speed, shape), speed)
@@ -405,7 +409,7 @@ class GaitSolver:
             if rows is None or stats["return_status"] not in IPOPT_SUCCESS:
                 break
             g = self.constraint_values(z, p)
-            dropped = np.setdiff1d(np.arange(len(g)), rows)
+            dropped = np.delete(np.arange(len(g)), rows)  # (setdiff1d imports numpy.ma: 56 ms once)
             tol = self.options.tol  # as far as IPOPT relaxes the bounds of the imposed rows
             violated = dropped[(g[dropped] < self.nlp.lbg[dropped] - tol) | (g[dropped] > self.nlp.ubg[dropped] + tol)]
             rounds[-1]["violated"] = int(violated.size)

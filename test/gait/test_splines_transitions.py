@@ -177,7 +177,32 @@ def test_structured_derivatives_equal_casadis_own(nlp, derivative_point, compile
     f_val, grad = d.grad_f(z, speed)
     g_val, jac = d.jac_g(z, speed)
     hess = d.hess_lag(z, speed, lam_f, lam_g)
-    for ours, ref in zip((f_val, grad, g_val, jac, hess), reference):
-        ours = np.array(ca.densify(ours))
-        assert ours.shape == ref.shape
-        assert np.abs(ours - ref).max() <= 1e-10 * max(np.abs(ref).max(), 1.0)
+    close_to(reference, f_val, grad, g_val, jac, hess)
+    assert np.allclose(np.array(d.g(z, speed)), reference[2], rtol=0.0, atol=1e-10 * np.abs(reference[2]).max())
+
+    # the NLP restricted to some rows (constraint screening): the same rows of g and of
+    # the Jacobian, and the Hessian with the other rows' multipliers zero
+    rows = np.arange(0, nlp.lbg.size, 7)
+    f_g = [ca.Function(k, [nlp.nlp["x"], nlp.nlp["p"]], [nlp.nlp[k]]) for k in ("f", "g")]
+    restricted, options = d.restricted(f_g, rows)
+    whole, whole_options = d.restricted(f_g)
+    lam_rows = np.zeros_like(lam_g)
+    lam_rows[rows] = lam_g[rows]
+    hess_rows = np.array(ca.densify(options["hess_lag"](z, speed, lam_f, lam_g[rows])))
+    hess_ref = np.array(ca.densify(d.hess_lag(z, speed, lam_f, lam_rows)))
+    assert np.abs(hess_rows - hess_ref).max() <= 1e-10 * max(np.abs(hess_ref).max(), 1.0)
+    g_jac_rows = options["jac_g"](z, speed)
+    close_to([reference[0], reference[2][rows], reference[3][rows]], restricted(z, speed)[0],
+             restricted(z, speed)[1], g_jac_rows[1])
+    close_to([reference[2][rows]], g_jac_rows[0])
+    close_to([reference[0], reference[2]], *whole(z, speed))
+    assert whole_options["hess_lag"] is d.hess_lag
+
+
+def close_to(reference, *ours):
+    """Each of ``ours`` equals its ``reference`` to 1e-10 of the latter's largest entry."""
+    assert len(ours) == len(reference)
+    for value, ref in zip(ours, reference):
+        value = np.array(ca.densify(value))
+        assert value.shape == ref.shape
+        assert np.abs(value - ref).max() <= 1e-10 * max(np.abs(ref).max(), 1.0)
