@@ -18,9 +18,8 @@ Modes:
 0.1 m/s away is the faster neighbour below 0.8 m/s (0.5 -> 0.4) and the slower above
 (1.2 -> 1.3). A run that exceeds --timeout is recorded as not finished within it.
 With --screening off,on the warm and seed modes run twice, on the whole NLP and with
-constraint screening (solve.Screening, the library's default for warm starts; its
-shared derivatives are built in the set-up, as the node's workers do); cold solves and
-transitions are never screened.
+constraint screening (solve.Screening, the library's default for warm starts); cold
+solves and transitions are never screened.
 
     .venv/bin/python benchmarks/bench_solver.py --repeats 5 --out benchmarks/results/solver.json
     .venv/bin/python benchmarks/bench_solver.py --solvers ipopt --speeds 0.45,1.25 --modes cold,seed
@@ -59,8 +58,6 @@ def one_run(solver_name: str, speed: float, mode: str, screened: bool) -> dict:
     robot = load_robot(packaged_robot_file())
     started = time.perf_counter()
     solver = (SlsqpSolver if solver_name == "slsqp" else GaitSolver)(robot, GaitOptions())
-    if screened:
-        solver.prepare_screening()
     setup = time.perf_counter() - started
     screening = SCREENING if screened else None
     ipopt = solver if solver_name == "ipopt" else GaitSolver(robot, GaitOptions())

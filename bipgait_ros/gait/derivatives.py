@@ -117,6 +117,7 @@ class StructuredDerivatives:
         zeros = [ca.DM.zeros(o.shape) for o in outputs]
         f0, g0 = nlp.assemble(z, p, *zeros)
         rest = ca.Function("rest", [z, p], [f0, ca.gradient(f0, z), g0, ca.jacobian(g0, z)])
+        rest_f = ca.Function("rest_f", [z, p], [f0])
         rest_hessian = ca.Function("rest_hessian", [z, p, lam_f, lam_g],
                                    [ca.hessian(lam_f * f0 + ca.dot(lam_g, g0), z)[0]])
 
@@ -161,7 +162,7 @@ class StructuredDerivatives:
         s, offset = affine(pm)
         hess = rest_hessian(x, pm, mf, mg)
         o_parts, v_parts, j_blocks, arg_row, out_row = [], [], [], 0, 0
-        f_val, grad = f0, gf0
+        f_val, grad, f_only = f0, gf0, rest_f(x, pm)
         for key, model in zip(keys, models):  # per phase: its rows of S (arguments) and columns of E (outputs)
             n, n_a, n_out = nlp.lifted[key]["n"], nlp.instant[model].size1_in(0), nlp.instant[model].size1_out(0)
             rows = slice(arg_row, arg_row + n * n_a)
@@ -172,7 +173,9 @@ class StructuredDerivatives:
             a_ph = ca.reshape(ca.mtimes(s_ph, x) + offset[rows], n_a, n)
             out, jac = blocks["jac_" + model].map(n)(a_ph)
             o_parts.append(ca.vec(out))
-            v_parts.append(ca.vec(blocks["val_" + model].map(n)(a_ph)))
+            values = blocks["val_" + model].map(n)(a_ph)
+            v_parts.append(ca.vec(values))
+            f_only = f_only + ca.mtimes(e_f, ca.vec(values[criterion_rows[model], :]))
             j_blocks += ca.horzsplit(jac, n_a)
             out_f, jac_f = blocks["crit_" + model].map(n)(a_ph)
             f_val = f_val + ca.mtimes(e_f, ca.vec(out_f))
@@ -185,7 +188,12 @@ class StructuredDerivatives:
         o_val, j_diag = ca.vertcat(*o_parts), ca.diagcat(*j_blocks)
         # what restricted() selects rows of
         self._x, self._p, self._big_e = x, pm, big_e
-        self.g = ca.Function("nlp_g", [x, pm], [g0 + ca.mtimes(ca.MX(big_e), ca.vertcat(*v_parts))], ["x", "p"], ["g"])
+        # f and g from the value blocks, never inlined: nlpsol differentiates each screened
+        # NLP's (f, g) for its nlp_grad, ~14 ms through an inlined graph of the blocks, per
+        # set of rows, 0.2 ms through calls of f's and g's derivatives built once
+        self.f = ca.Function("nlp_f", [x, pm], [f_only], ["x", "p"], ["f"], {"never_inline": True})
+        self.g = ca.Function("nlp_g", [x, pm], [g0 + ca.mtimes(ca.MX(big_e), ca.vertcat(*v_parts))], ["x", "p"], ["g"],
+                             {"never_inline": True})
         self._jac_parts = (g0, jg0, o_val, j_diag, s)
         self.grad_f = ca.Function("nlp_grad_f", [x, pm], [f_val, grad], ["x", "p"], ["f", "grad_f_x"])
         self.jac_g = ca.Function("nlp_jac_g", [x, pm], [g0 + ca.mtimes(ca.MX(big_e), o_val),
@@ -198,22 +206,18 @@ class StructuredDerivatives:
         """The derivative options of ``ca.nlpsol`` that make IPOPT use these functions."""
         return {"grad_f": self.grad_f, "jac_g": self.jac_g, "hess_lag": self.hess_lag}
 
-    def restricted(self, f_g: tuple, rows=None) -> tuple[ca.Function, dict]:
+    def restricted(self, rows=None) -> tuple[ca.Function, dict]:
         """The NLP with only the constraint ``rows`` of g (constraint screening, SOLVER.md;
-        None: all of them) for ``ca.nlpsol``: its (f, g) function and the derivative options.
+        None: all of them) for ``ca.nlpsol``: its (f, g) function (from the compiled value
+        blocks) and the derivative options.
 
-        ``f_g`` are the whole NLP's SX functions x, p -> f and x, p -> g. The whole NLP's
-        g comes from the compiled value blocks (0.3 instead of 1.8 ms per call); a
-        restricted one's from the SX g, whose derivative (the ~0.7 s nlpsol needs for its
-        nlp_grad) CasADi builds once and keeps, where a new graph over the value blocks
-        costs ~25 ms per set of rows, as much as its cheaper calls save in a warm solve.
-        The Jacobian's rows are selected before the products (only their share is
-        computed) and the Hessian's multipliers scattered, so building one costs
-        milliseconds.
+        Built by selecting rows of g = g0 + E O and of its Jacobian (only those rows'
+        share of the products is computed) and scattering multipliers (the Hessian's),
+        so building one costs milliseconds.
         """
         x, p = self._x, self._p
         if rows is None:
-            nlp = ca.Function("nlp", [x, p], [f_g[0](x, p), self.g(x, p)], ["x", "p"], ["f", "g"])
+            nlp = ca.Function("nlp", [x, p], [self.f(x, p), self.g(x, p)], ["x", "p"], ["f", "g"])
             return nlp, self.nlpsol_options()
         rows = [int(r) for r in rows]
         n_g, n_r = self.jac_g.size1_out(0), len(rows)
@@ -221,7 +225,7 @@ class StructuredDerivatives:
         scatter = ca.DM(ca.Sparsity.triplet(n_g, n_r, rows, list(range(n_r))), 1.0)
         e_rows = ca.MX(self._big_e[rows, :])
         g0, jg0, o_val, j_diag, s = self._jac_parts
-        nlp = ca.Function("nlp", [x, p], [f_g[0](x, p), f_g[1](x, p)[rows]], ["x", "p"], ["f", "g"])
+        nlp = ca.Function("nlp", [x, p], [self.f(x, p), self.g(x, p)[rows]], ["x", "p"], ["f", "g"])
         jac_g = ca.Function("nlp_jac_g", [x, p], [g0[rows] + ca.mtimes(e_rows, o_val),
                                                   jg0[rows, :] + ca.mtimes(ca.mtimes(e_rows, j_diag), s)],
                             ["x", "p"], ["g", "jac_g_x"])

@@ -267,9 +267,6 @@ class GaitSolver:
         self.nlp = nlp or GaitNLP(robot, options, kind=kind)
         self.derivatives = StructuredDerivatives(self.nlp, compile_dir)
         self._callback = _IterationCallback(self.nlp)
-        # f and g apart: IPOPT evaluates f alone at line-search trial points
-        self._f_g = tuple(ca.Function(f"nlp_{k}", [self.nlp.nlp["x"], self.nlp.nlp["p"]], [self.nlp.nlp[k]])
-                          for k in ("f", "g"))
         self._screened: OrderedDict = OrderedDict()
         self._ipopt = {
             "print_level": 0,
@@ -304,7 +301,7 @@ class GaitSolver:
         key = self._instance_key(settings)
         if key not in self._solvers:
             name = "gait" if key is None else f"gait_warm{len(self._solvers)}"
-            nlp, derivatives = self.derivatives.restricted(self._f_g)
+            nlp, derivatives = self.derivatives.restricted()
             self._solvers[key] = ca.nlpsol(name, "ipopt", nlp,
                                            {"ipopt": self._ipopt_options(key), **self._common, **derivatives})
         return self._solvers[key]
@@ -315,7 +312,7 @@ class GaitSolver:
         if key in self._screened:
             self._screened.move_to_end(key)
             return self._screened[key]
-        nlp, derivatives = self.derivatives.restricted(self._f_g, rows)
+        nlp, derivatives = self.derivatives.restricted(rows)
         callback = _IterationCallback(self.nlp, rows)
         solver = ca.nlpsol(f"gait_screened{len(self._screened)}", "ipopt", nlp,
                            {"ipopt": self._ipopt_options(key[0]), **NLPSOL_OPTIONS,
@@ -324,12 +321,6 @@ class GaitSolver:
         if len(self._screened) > SCREENED_SOLVERS:
             self._screened.popitem(last=False)
         return solver, callback
-
-    def prepare_screening(self) -> None:
-        """Builds what every screened solve shares (the derivatives of the whole NLP's f
-        and g that ``ca.nlpsol`` asks for, ~0.7 s once per solver), so that the first
-        screened solve does not wait for it."""
-        self._screened_solver(None, np.flatnonzero(self.nlp.lbg == self.nlp.ubg))
 
     def constraint_values(self, z, p) -> np.ndarray:
         """g of the whole NLP at ``z``."""

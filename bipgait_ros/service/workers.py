@@ -95,7 +95,6 @@ def _worker_main(index: int, robot_file: str, options, tasks, conn, cancel,
         from bipgait_ros.model.robot import load_robot
 
         solver = GaitSolver(load_robot(robot_file), options)
-        solver.prepare_screening()  # warm starts are screened (pipeline.solve_and_verify)
         # a speed with no cached neighbour starts from the packaged seed table, if it fits
         seeds, _ = find_seed_table(solver.robot.source_sha256, options, solver.nlp)
     except BaseException:  # noqa: BLE001 - report whatever stops the set-up

@@ -178,14 +178,13 @@ def test_structured_derivatives_equal_casadis_own(nlp, derivative_point, compile
     g_val, jac = d.jac_g(z, speed)
     hess = d.hess_lag(z, speed, lam_f, lam_g)
     close_to(reference, f_val, grad, g_val, jac, hess)
-    assert np.allclose(np.array(d.g(z, speed)), reference[2], rtol=0.0, atol=1e-10 * np.abs(reference[2]).max())
+    close_to([reference[0], reference[2]], d.f(z, speed), d.g(z, speed))
 
     # the NLP restricted to some rows (constraint screening): the same rows of g and of
     # the Jacobian, and the Hessian with the other rows' multipliers zero
     rows = np.arange(0, nlp.lbg.size, 7)
-    f_g = [ca.Function(k, [nlp.nlp["x"], nlp.nlp["p"]], [nlp.nlp[k]]) for k in ("f", "g")]
-    restricted, options = d.restricted(f_g, rows)
-    whole, whole_options = d.restricted(f_g)
+    restricted, options = d.restricted(rows)
+    whole, whole_options = d.restricted()
     lam_rows = np.zeros_like(lam_g)
     lam_rows[rows] = lam_g[rows]
     hess_rows = np.array(ca.densify(options["hess_lag"](z, speed, lam_f, lam_g[rows])))
