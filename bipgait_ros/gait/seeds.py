@@ -24,7 +24,7 @@ from bipgait_ros.gait.nlp import FORMULATION, GaitNLP, GaitOptions
 from bipgait_ros.gait.solve import GaitSolution, SolverReport
 
 FORMAT = "bipgait_ros.seed_table/1"
-SEED_SPEEDS = "0.2:1.6:0.1"
+SEED_SPEEDS = "0.2:1.6:0.05"
 """The atlas speeds the packaged table holds, m/s."""
 
 
@@ -83,7 +83,7 @@ class SeedTable:
                 k = hi - 1
             elif self.speeds[hi] <= self.start_speed:      # and down through here
                 k = hi
-        return self._entry(options, k)
+        return self.entry(options, k)
 
     def warm_starts(self, options: GaitOptions, speed: float) -> list[GaitSolution]:
         """:meth:`warm_start`'s entry, then between two table speeds the other neighbour
@@ -93,9 +93,9 @@ class SeedTable:
         hi = int(np.clip(np.searchsorted(self.speeds, speed), 1, len(self.speeds) - 1))
         others = [k for k in (hi - 1, hi) if abs(self.speeds[k] - first.speed) > 1e-9
                   and abs(first.speed - speed) > 1e-9]
-        return [first] + [self._entry(options, k) for k in others]
+        return [first] + [self.entry(options, k) for k in others]
 
-    def _entry(self, options: GaitOptions, k: int) -> GaitSolution:
+    def entry(self, options: GaitOptions, k: int) -> GaitSolution:
         seed = GaitSolution(float(self.speeds[k]), self.z[k], SolverReport("seed table", "stored", True, 0, 0.0, 0.0),
                             options, "seed table", lam_x=self.lam_x[k], lam_g=self.lam_g[k])
         seed.notes["seed_table"] = f"seed table ({self.speeds[k]:.2f} m/s)"
@@ -161,9 +161,11 @@ def find_seed_table(model_sha256: str, options: GaitOptions, nlp: GaitNLP,
 def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8, log=print,
                      polish: bool = True, cold_speeds: list[float] | None = None,
                      start_from: "SeedTable | None" = None, passes: int = 2) -> tuple[SeedTable, list[str]]:
-    """Sweep ``speeds`` as ``bipgait atlas`` does (or, with ``start_from``, take that
-    table's optima, each re-solved from itself and verified); the verified optima make
-    the table.
+    """Sweep ``speeds`` as ``bipgait atlas`` does (or, with ``start_from``, keep that
+    table's optima at its speeds, verified again on the 1 kHz grid but not re-solved, so
+    that the packaged steps still match those cycles' boundary states to 1e-9, and solve
+    the other speeds from it as a first gait is solved: its warm starts, then the cold
+    guess); the verified optima make the table.
 
     With ``polish`` the speeds of ``cold_speeds`` (default: all) are also solved cold and
     every speed warm from its neighbours' entries, and the lowest verified J is kept
@@ -182,8 +184,10 @@ def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8, log=
         failures = {e.speed: f"{e.speed:.3f} m/s: {e.failure}" for e in atlas.entries if e.result is None}
     else:
         for v in speeds:
+            at = np.flatnonzero(np.abs(start_from.speeds - v) < 1e-9)
             try:
-                best[v] = solve_and_verify(solver, v, seeds=start_from, retry_cold=False)
+                best[v] = (_verified_entry(solver, start_from, int(at[0])) if at.size
+                           else solve_and_verify(solver, v, seeds=start_from))
             except (GaitFailure, ValueError) as exc:
                 failures[v] = f"{v:.3f} m/s: {exc}"
     if polish:
@@ -201,6 +205,19 @@ def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8, log=
         model_sha256=solver.robot.source_sha256, options_sha256=options_sha256(solver.options),
         start_speed=float(start_speed if start_from is None else start_from.start_speed))
     return table, failures
+
+
+def _verified_entry(solver, table: SeedTable, k: int):
+    """The table's k-th optimum as a GaitResult, sampled and verified on the 1 kHz grid."""
+    from bipgait_ros.gait.pipeline import GaitFailure, GaitResult
+    from bipgait_ros.gait.verify import sample_and_verify
+
+    solution = table.entry(solver.options, k)
+    cycle = sample_and_verify(solver.nlp, solution)
+    if not cycle.verification["passed"]:
+        raise GaitFailure("verification_failed", f"the table's optimum at {solution.speed} m/s violates "
+                          "constraints on the 1 kHz grid: " + "; ".join(cycle.verification["failures"]), solution)
+    return GaitResult(solution, cycle)
 
 
 def polish_optima(solver, speeds: list[float], best: dict, log=print, passes: int = 2,

@@ -47,8 +47,8 @@ def test_rows_are_the_equalities_the_near_rows_the_active_and_the_imposed(solver
 
 @pytest.mark.parametrize("start_speed, speed", ((1.2, 1.25), (0.5, 0.4), (1.2, 1.3)))
 def test_a_screened_warm_start_reaches_the_whole_nlps_optimum(solver, table, whole, start_speed, speed):
-    """Between table speeds (1.25 m/s) and 0.1 m/s from the start (0.4, 1.3 m/s, where the
-    table holds the best verified optimum found: the same J)."""
+    """0.05 m/s from the start (1.25 m/s: the whole NLP's optimum from the same start) and
+    0.1 m/s (0.4, 1.3 m/s, where the table holds the best verified optimum found: the same J)."""
     start = table.warm_start(solver.options, start_speed)
     screened = solver.solve(speed, warm_start=start, settings=WARM_SETTINGS, screening=SCREENING)
     if speed == 1.25:

@@ -11,7 +11,7 @@ import pytest
 from bipgait_ros.gait.atlas import parse_speeds
 from bipgait_ros.gait.nlp import GaitOptions
 from bipgait_ros.gait.pipeline import solve_and_verify
-from bipgait_ros.gait.seeds import SEED_SPEEDS, SeedTable, find_seed_table, table_file_name
+from bipgait_ros.gait.seeds import SEED_SPEEDS, SeedTable, build_seed_table, find_seed_table, table_file_name
 from bipgait_ros.model.robot import load_robot
 from bipgait_ros.service.settings import packaged_robot_file
 
@@ -46,12 +46,12 @@ def test_first_gait_from_the_table_is_the_cold_optimum_or_better(solver, table, 
 def test_between_table_speeds_a_neighbour_starts_a_warm_solve(solver, table):
     """From the neighbour the generating sweep came from (it started at 0.8 m/s)."""
     assert table.start_speed == pytest.approx(0.8)
-    assert table.warm_start(solver.options, 0.45).notes["seed_table"] == "seed table (0.50 m/s)"
-    result = solve_and_verify(solver, 1.25, seeds=table, retry_cold=False)
+    assert table.warm_start(solver.options, 0.475).notes["seed_table"] == "seed table (0.50 m/s)"
+    result = solve_and_verify(solver, 1.275, seeds=table, retry_cold=False)
     assert result.cycle.verification["passed"]
-    assert result.solution.initial_guess == "seed table (1.20 m/s)"
+    assert result.solution.initial_guess == "seed table (1.25 m/s)"
     assert 0 < result.solution.report.iterations < 50
-    j_lo, j_hi = table.J[np.searchsorted(table.speeds, 1.2)], table.J[np.searchsorted(table.speeds, 1.3)]
+    j_lo, j_hi = table.J[np.searchsorted(table.speeds, 1.25)], table.J[np.searchsorted(table.speeds, 1.3)]
     assert j_lo < result.cycle.figures["J"] < j_hi  # J grows with speed here (the atlas)
 
 
@@ -63,6 +63,23 @@ def test_table_is_ignored_for_a_changed_robot_file_or_other_options(solver, chan
     assert "ignored" in note and "another robot file or other options" in note and "cold guess" in note
     table, note = find_seed_table(solver.robot.source_sha256, GaitOptions(knots_ss=10), solver.nlp)
     assert table is None and "ignored" in note
+
+
+def test_a_table_made_from_another_keeps_its_optima_and_solves_the_new_speeds(solver, table):
+    """`bipgait seeds --from-table` (how the 0.05 m/s table was made from the 0.1 m/s one):
+    the given table's optima unchanged to the bit (the packaged steps match those cycles'
+    boundary states to 1e-9), a speed it lacks solved from it."""
+    lo, hi = (int(np.argmin(np.abs(table.speeds - v))) for v in (0.4, 0.45))
+    given = SeedTable(table.speeds[[lo, hi]], table.z[[lo, hi]], table.lam_x[[lo, hi]], table.lam_g[[lo, hi]],
+                      table.J[[lo, hi]], table.model_sha256, table.options_sha256, table.start_speed)
+    made, failures = build_seed_table(solver, [0.4, 0.425, 0.45], log=lambda m: None, polish=False,
+                                      start_from=given)
+    assert failures == [] and np.allclose(made.speeds, [0.4, 0.425, 0.45])
+    for k, row in ((0, lo), (2, hi)):
+        assert np.array_equal(made.z[k], table.z[row]) and np.array_equal(made.lam_g[k], table.lam_g[row])
+        assert made.J[k] == pytest.approx(table.J[row], rel=1e-12)
+    assert min(made.J[0], made.J[2]) < made.J[1] < max(made.J[0], made.J[2])  # J rises past 0.35 m/s
+    assert not np.array_equal(made.z[1], made.z[2])
 
 
 def test_a_damaged_table_is_ignored_with_its_reason(solver, table, tmp_path):

@@ -18,7 +18,7 @@ def j_at(table, speed):
 
 def test_chain_tries_the_table_then_the_neighbour_then_the_other_entry_then_other_settings(solver, table):
     seeded = table.warm_starts(solver.options, 0.42)
-    assert [s.speed for s in seeded] == [0.5, 0.4]  # the sweep's side (from 0.8 m/s down), the other
+    assert [s.speed for s in seeded] == [0.45, 0.4]  # the sweep's side (from 0.8 m/s down), the other
     assert [s.speed for s in table.warm_starts(solver.options, 1.3)] == [1.3]
     neighbour = table.warm_start(solver.options, 0.44)
     chain = warm_attempts(neighbour, seeded, 0.42)
@@ -42,7 +42,7 @@ def test_a_warm_start_over_its_budget_falls_back_and_returns_a_verified_optimum(
     """A budget of 2 iterations stops the table's starts and a poor cached neighbour (the
     0.4 m/s optimum labelled 1.26 m/s); the last warm attempt (the table's entry with the
     other settings) still reaches the optimum a single table start finds."""
-    speed = 1.25
+    speed = 1.225
     direct = solve_and_verify(solver, speed, seeds=table, retry_cold=False)
     k = int(np.argmin(np.abs(table.speeds - 0.4)))
     poor = GaitSolution(1.26, table.z[k], direct.solution.report, solver.options, "poor",
@@ -53,7 +53,7 @@ def test_a_warm_start_over_its_budget_falls_back_and_returns_a_verified_optimum(
     assert result.cycle.verification["passed"]
     attempts = sol.notes["attempts"]
     assert [a["start"] for a in attempts] == ["seed table (1.20 m/s)", "warm start from 1.260 m/s",
-                                              "seed table (1.30 m/s)", "seed table (1.20 m/s)"]
+                                              "seed table (1.25 m/s)", "seed table (1.20 m/s)"]
     assert [a["settings"] for a in attempts] == [WARM_SETTINGS.name] * 3 + [WARM_SETTINGS_ALT.name]
     for failed in attempts[:3]:
         assert failed["outcome"] == "solver_failure (stopped at its budget of 2 iterations)"
