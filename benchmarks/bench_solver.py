@@ -11,8 +11,8 @@ Modes:
               the same point; from the seed table, which holds it) the speed 0.1 m/s away,
               then times the solve started from it;
   seed        the first gait of a process for the packaged robot: warm from the packaged
-              seed table (gait/seeds.py; at an atlas speed its own entry, between two the
-              blend of the neighbours);
+              seed table (gait/seeds.py; at a table speed its own entry, between two the
+              neighbour on the generating sweep's side);
   transition  the transition step from the gait 0.1 m/s away to this speed's (both cycles
               from the seed table, untimed), from the bounded step's own guess (steps.py).
 0.1 m/s away is the faster neighbour below 0.8 m/s (0.5 -> 0.4) and the slower above

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -63,15 +63,20 @@ class SeedTable:
     model_sha256: str
     options_sha256: str
     start_speed: float    # where the generating sweep started cold
+    picks: np.ndarray | None = None
+    """Per interval between neighbouring speeds, which of its two optima starts a solve
+    inside it (0 the slower, 1 the faster; :func:`interval_picks`); None (a table made
+    before 2026-12-18): the side the generating sweep came from."""
 
     def covers(self, speed: float) -> bool:
         return bool(self.speeds[0] - 1e-9 <= speed <= self.speeds[-1] + 1e-9)
 
     def warm_start(self, options: GaitOptions, speed: float) -> GaitSolution:
         """The warm start of a solve at ``speed``: the table's optimum there, or between two
-        table speeds the one on the side the generating sweep came from (it reached this
-        interval from there: the same branch of optima, and fewer iterations than the
-        other neighbour or a blend of both, docs/SOLVER.md).
+        table speeds the one its ``picks`` name (the one that reached the interval's middle
+        in fewer iterations), else the one on the side the generating sweep came from (it
+        reached this interval from there: the same branch of optima, and fewer iterations
+        than the other neighbour or a blend of both, docs/SOLVER.md).
         """
         if not self.covers(speed):
             raise ValueError(f"{speed} m/s is outside the seed table's "
@@ -79,7 +84,9 @@ class SeedTable:
         k = int(np.argmin(np.abs(self.speeds - speed)))  # at a table speed, or around the start
         if abs(self.speeds[k] - speed) > 1e-9:
             hi = int(np.clip(np.searchsorted(self.speeds, speed), 1, len(self.speeds) - 1))
-            if self.speeds[hi - 1] >= self.start_speed:    # the sweep went up through here
+            if self.picks is not None:
+                k = hi - 1 + int(self.picks[hi - 1])
+            elif self.speeds[hi - 1] >= self.start_speed:    # the sweep went up through here
                 k = hi - 1
             elif self.speeds[hi] <= self.start_speed:      # and down through here
                 k = hi
@@ -107,8 +114,9 @@ class SeedTable:
         meta = {"format": FORMAT, "model_sha256": self.model_sha256, "options_sha256": self.options_sha256,
                 "start_speed": self.start_speed, "regenerate": "bipgait seeds --out DIR"}
         tmp = path.with_name(path.name + ".tmp.npz")
+        picks = {} if self.picks is None else {"picks": np.asarray(self.picks, dtype=np.int8)}
         np.savez_compressed(tmp, meta=np.array(json.dumps(meta)), speeds=self.speeds, z=self.z,
-                            lam_x=self.lam_x, lam_g=self.lam_g, J=self.J)
+                            lam_x=self.lam_x, lam_g=self.lam_g, J=self.J, **picks)
         tmp.replace(path)
         return path
 
@@ -121,7 +129,8 @@ class SeedTable:
                     raise SeedTableError(f"{path}: not a {FORMAT} file")
                 table = cls(*(np.array(data[k], dtype=float) for k in ("speeds", "z", "lam_x", "lam_g", "J")),
                             model_sha256=meta["model_sha256"], options_sha256=meta["options_sha256"],
-                            start_speed=float(meta["start_speed"]))
+                            start_speed=float(meta["start_speed"]),
+                            picks=np.array(data["picks"], dtype=int) if "picks" in data else None)
         except SeedTableError:
             raise
         except (OSError, ValueError, KeyError) as exc:
@@ -130,6 +139,8 @@ class SeedTable:
         if n < 2 or np.any(np.diff(table.speeds) <= 0) or any(
                 len(x) != n for x in (table.z, table.lam_x, table.lam_g, table.J)):
             raise SeedTableError(f"{path}: needs two or more increasing speeds with one row each")
+        if table.picks is not None and (table.picks.shape != (n - 1,) or not np.isin(table.picks, (0, 1)).all()):
+            raise SeedTableError(f"{path}: needs one pick (0 or 1) per interval between its speeds")
         return table
 
 
@@ -204,7 +215,39 @@ def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8, log=
         J=np.array([r.cycle.figures["J"] for r in done]),
         model_sha256=solver.robot.source_sha256, options_sha256=options_sha256(solver.options),
         start_speed=float(start_speed if start_from is None else start_from.start_speed))
+    table.picks = interval_picks(solver, table, log)
     return table, failures
+
+
+def interval_picks(solver, table: SeedTable, log=print) -> np.ndarray:
+    """For each interval between neighbouring table speeds, which of its two optima (0 the
+    slower, 1 the faster) reaches the interval's middle speed in fewer iterations, as the
+    first attempt of a first gait runs (pipeline's WARM_SETTINGS, WARM_BUDGET, screened)
+    and verified; a tie, or neither reaching it, keeps the side the sweep came from. The
+    sweep's side is not always the better: at 0.8-0.95 m/s the optima above were reached
+    from above, and 0.825 m/s from 0.8 stopped at the budget where 0.85 took 12
+    iterations (docs/SOLVER.md)."""
+    from bipgait_ros.gait.pipeline import WARM_BUDGET, WARM_SETTINGS
+    from bipgait_ros.gait.solve import SCREENING
+    from bipgait_ros.gait.verify import sample_and_verify
+
+    swept = replace(table, picks=None)
+    picks = []
+    for k in range(len(table.speeds) - 1):
+        middle = float(table.speeds[k] + table.speeds[k + 1]) / 2
+        default = int(swept.warm_start(solver.options, middle).speed > middle)
+        iterations = []
+        for side in (0, 1):
+            solution = solver.solve(middle, warm_start=table.entry(solver.options, k + side), settings=WARM_SETTINGS,
+                                    budget=WARM_BUDGET, screening=SCREENING)
+            ok = solution.report.success and sample_and_verify(solver.nlp, solution).verification["passed"]
+            iterations.append(solution.report.iterations if ok else None)
+        best = [i for i in iterations if i is not None]
+        pick = default if not best or iterations[default] == min(best) else iterations.index(min(best))
+        log(f"{middle:.3f} m/s: iterations from {table.speeds[k]:.2f} / {table.speeds[k + 1]:.2f} m/s "
+            f"{iterations[0]} / {iterations[1]} (None: not within the budget); picks {table.speeds[k + pick]:.2f}")
+        picks.append(pick)
+    return np.array(picks, dtype=int)
 
 
 def _verified_entry(solver, table: SeedTable, k: int):
