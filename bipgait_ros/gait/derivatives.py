@@ -8,8 +8,8 @@ cycle's speed, whose l_s = V T puts it in S; a bounded step's boundary, whose gi
 lengths are b). With E = dg/dO and e = df/dO (constant matrices),
 J_i = d instant / da at a_i and mu = E^T lam_g + lam_f e^T the instants' multipliers:
 
-    grad f  = df/dz + S^T blkdiag(J_i)^T e^T
-    jac g   = dg/dz + E blkdiag(J_i) S
+    grad f  = df/dz + S^T blkdiag(J_i)^T e^T   (only the rows of J_i that e weighs: the cost density)
+    jac g   = dg/dz + (E blkdiag(J_i)) S        (E first: it reads 40 % of the instants' rows)
     hess L  = S^T blkdiag(hess_a(mu_i . instant)(a_i)) S + hess_z(lam_f f + lam_g . g)|O
 
 (the last term holds the curvature of the transition postures, eqs. 36-50, in x_B).
@@ -17,6 +17,7 @@ These are the same exact derivatives CasADi would generate for the whole SX grap
 but the per-instant Jacobian and Hessian (17 or 20 arguments) are small functions,
 compiled to C once with the system's C compiler and kept in a cache named after the
 hash of the generated source; without a compiler they run in CasADi's virtual machine.
+f and g themselves come from compiled value blocks (the instants' outputs alone).
 Compiled, a Lagrangian Hessian costs a few milliseconds instead of ~40 ms, and the set-up
 skips generating the NLP-wide SX Hessian.
 """
@@ -140,8 +141,8 @@ class StructuredDerivatives:
             o_f = o[criterion_rows[model]]
             blocks += [ca.Function("jac_" + model, [a], [o, ca.jacobian(o, a)]),
                        ca.Function("hes_" + model, [a, mu], [ca.hessian(ca.dot(mu, o), a)[0]])]
-            # values alone (g of a screened NLP), and the criterion's rows with their
-            # Jacobian (grad f): a fraction of the full Jacobian's work
+            # the outputs alone (f and g), and the criterion's rows with their Jacobian
+            # (grad f): a fraction of the full Jacobian's work
             values = ca.Function("val_" + model, [a], [o])
             # with its reverse mode, which nlpsol asks for (nlp_grad)
             light += [values, values.reverse(1), ca.Function("crit_" + model, [a], [o_f, ca.jacobian(o_f, a)])]
@@ -162,7 +163,8 @@ class StructuredDerivatives:
         s, offset = affine(pm)
         hess = rest_hessian(x, pm, mf, mg)
         o_parts, v_parts, j_blocks, arg_row, out_row = [], [], [], 0, 0
-        f_val, grad, f_only = f0, gf0, rest_f(x, pm)
+        # f twice: beside its gradient from the criterion blocks, alone from the value blocks
+        f_val, grad, f_alone = f0, gf0, rest_f(x, pm)
         for key, model in zip(keys, models):  # per phase: its rows of S (arguments) and columns of E (outputs)
             n, n_a, n_out = nlp.lifted[key]["n"], nlp.instant[model].size1_in(0), nlp.instant[model].size1_out(0)
             rows = slice(arg_row, arg_row + n * n_a)
@@ -175,7 +177,7 @@ class StructuredDerivatives:
             o_parts.append(ca.vec(out))
             values = blocks["val_" + model].map(n)(a_ph)
             v_parts.append(ca.vec(values))
-            f_only = f_only + ca.mtimes(e_f, ca.vec(values[criterion_rows[model], :]))
+            f_alone = f_alone + ca.mtimes(e_f, ca.vec(values[criterion_rows[model], :]))
             j_blocks += ca.horzsplit(jac, n_a)
             out_f, jac_f = blocks["crit_" + model].map(n)(a_ph)
             f_val = f_val + ca.mtimes(e_f, ca.vec(out_f))
@@ -191,7 +193,7 @@ class StructuredDerivatives:
         # f and g from the value blocks, never inlined: nlpsol differentiates each screened
         # NLP's (f, g) for its nlp_grad, ~14 ms through an inlined graph of the blocks, per
         # set of rows, 0.2 ms through calls of f's and g's derivatives built once
-        self.f = ca.Function("nlp_f", [x, pm], [f_only], ["x", "p"], ["f"], {"never_inline": True})
+        self.f = ca.Function("nlp_f", [x, pm], [f_alone], ["x", "p"], ["f"], {"never_inline": True})
         self.g = ca.Function("nlp_g", [x, pm], [g0 + ca.mtimes(ca.MX(big_e), ca.vertcat(*v_parts))], ["x", "p"], ["g"],
                              {"never_inline": True})
         self._jac_parts = (g0, jg0, o_val, j_diag, s)
