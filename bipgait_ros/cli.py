@@ -381,8 +381,9 @@ def add_seeds_parser(subparsers) -> argparse.ArgumentParser:
         "seeds",
         help="solve the seed table (first gaits start warm from it) and write it into a directory",
         description="Solve the sweep of speeds as `bipgait atlas` does, polish it (every speed also "
-        "cold and warm from its neighbours; the lowest verified J is kept) and write the verified "
-        "optima with their multipliers as seeds_<robot and options digest>.npz into --out. The "
+        "cold and warm from its neighbours; the lowest verified J is kept), measure for each interval "
+        "between two speeds which of them starts a solve inside it in fewer iterations, and write the "
+        "verified optima with their multipliers as seeds_<robot and options digest>.npz into --out. The "
         "package's table lives in bipgait_ros/data/seeds: regenerate it with `bipgait seeds "
         "--out bipgait_ros/data/seeds` after changing config/bip.yaml or the default options.")
     add_sweep_arguments(p, SEED_SPEEDS)
@@ -392,8 +393,9 @@ def add_seeds_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--cold-speeds", help="polish with cold solves only at these speeds (START:STOP:STEP or "
                    "a comma list; default: every speed)")
     p.add_argument("--passes", type=int, default=2, help="polish passes of neighbour warm starts (default 2)")
-    p.add_argument("--from-table", metavar="FILE", help="start from this seed table's optima instead of a sweep "
-                   "(then polish them)")
+    p.add_argument("--from-table", metavar="FILE", help="instead of a sweep, keep this seed table's optima "
+                   "(verified again, not re-solved) and solve the speeds it lacks from it (then polish, unless "
+                   "--no-polish)")
     p.set_defaults(handler=run_seeds)
     return p
 
