@@ -198,9 +198,7 @@ class StructuredDerivatives:
                              {"never_inline": True})
         self._jac_parts = (g0, jg0, o_val, j_diag, s)
         self.grad_f = ca.Function("nlp_grad_f", [x, pm], [f_val, grad], ["x", "p"], ["f", "grad_f_x"])
-        self.jac_g = ca.Function("nlp_jac_g", [x, pm], [g0 + ca.mtimes(ca.MX(big_e), o_val),
-                                                       jg0 + ca.mtimes(ca.mtimes(ca.MX(big_e), j_diag), s)],
-                                 ["x", "p"], ["g", "jac_g_x"])
+        self.jac_g = self._jac_g(slice(None))
         self.hess_lag = ca.Function("nlp_hess_l", [x, pm, mf, mg], [ca.triu(hess)],
                                     ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
 
@@ -225,13 +223,18 @@ class StructuredDerivatives:
         n_g, n_r = self.jac_g.size1_out(0), len(rows)
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_r)
         scatter = ca.DM(ca.Sparsity.triplet(n_g, n_r, rows, list(range(n_r))), 1.0)
-        e_rows = ca.MX(self._big_e[rows, :])
-        g0, jg0, o_val, j_diag, s = self._jac_parts
         nlp = ca.Function("nlp", [x, p], [self.f(x, p), self.g(x, p)[rows]], ["x", "p"], ["f", "g"])
-        jac_g = ca.Function("nlp_jac_g", [x, p], [g0[rows] + ca.mtimes(e_rows, o_val),
-                                                  jg0[rows, :] + ca.mtimes(ca.mtimes(e_rows, j_diag), s)],
-                            ["x", "p"], ["g", "jac_g_x"])
+        jac_g = self._jac_g(rows)
         hess_lag = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g],
                                [self.hess_lag(x, p, lam_f, ca.mtimes(scatter, lam_g))],
                                ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
         return nlp, {"grad_f": self.grad_f, "jac_g": jac_g, "hess_lag": hess_lag}
+
+    def _jac_g(self, rows) -> ca.Function:
+        """x, p -> (the ``rows`` of g, their Jacobian): g0 + E O and dg0/dz + (E blkdiag J_i) S
+        with only those rows of E."""
+        g0, jg0, o_val, j_diag, s = self._jac_parts
+        e_rows = ca.MX(self._big_e[rows, :])
+        return ca.Function("nlp_jac_g", [self._x, self._p], [g0[rows] + ca.mtimes(e_rows, o_val),
+                                                             jg0[rows, :] + ca.mtimes(ca.mtimes(e_rows, j_diag), s)],
+                           ["x", "p"], ["g", "jac_g_x"])

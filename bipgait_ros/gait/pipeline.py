@@ -11,6 +11,7 @@ from typing import Callable
 
 from bipgait_ros.gait.cycle import GaitCycle
 from bipgait_ros.gait.guess import GuessShape
+from bipgait_ros.gait.nlp import GaitNLP
 from bipgait_ros.gait.seeds import SeedTable
 from bipgait_ros.gait.solve import (SCREENING, WARM_PRIMAL_DUAL, Budget, GaitSolution, GaitSolver, Progress,
                                    Screening, SolveCancelled, WarmSettings)
@@ -64,7 +65,7 @@ class Attempt:
 def warm_attempts(warm_start: GaitSolution | None, seeded: list[GaitSolution], speed: float) -> list[Attempt]:
     """The warm starts to try, in order, before the cold guess: the seed table's entry
     (``seeded[0]``: for a table speed its own optimum, between two the neighbour the
-    table's sweep came from), the cached neighbour ``warm_start``, the table's other
+    table picks, ``SeedTable.warm_start``), the cached neighbour ``warm_start``, the table's other
     neighbour (``seeded[1:]``), each with WARM_SETTINGS, screened (:func:`_first_try`) and
     stopped at WARM_BUDGET; then the first of them once more with WARM_SETTINGS_ALT on the
     whole NLP (another path of iterates from the same start) and WARM_LAST_BUDGET, as a
@@ -180,11 +181,17 @@ def _solve_once(solver, speed, attempt: Attempt, shape, on_progress, cancel, scr
             f"after {report.iterations} iterations, {report.solve_time_s:.1f} s ({solution.initial_guess})",
             solution,
         )
-    cycle = sample_and_verify(solver.nlp, solution)
+    return verified_result(solver.nlp, solution)
+
+
+def verified_result(nlp: GaitNLP, solution: GaitSolution) -> GaitResult:
+    """The cycle of an optimum sampled and verified on the 1 kHz grid; GaitFailure
+    ("verification_failed") if it violates a constraint there."""
+    cycle = sample_and_verify(nlp, solution)
     if not cycle.verification["passed"]:
         raise GaitFailure(
             "verification_failed",
-            f"the optimum at {speed} m/s violates constraints on the 1 kHz grid: "
+            f"the optimum at {solution.speed} m/s violates constraints on the 1 kHz grid: "
             + "; ".join(cycle.verification["failures"]),
             solution, cycle,
         )

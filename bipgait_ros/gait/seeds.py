@@ -186,7 +186,7 @@ def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8, log=
     failures (speeds left out of it).
     """
     from bipgait_ros.gait.atlas import sweep
-    from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
+    from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify, verified_result
 
     best, failures = {}, {}
     if start_from is None:
@@ -197,7 +197,7 @@ def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8, log=
         for v in speeds:
             at = np.flatnonzero(np.abs(start_from.speeds - v) < 1e-9)
             try:
-                best[v] = (_verified_entry(solver, start_from, int(at[0])) if at.size
+                best[v] = (verified_result(solver.nlp, start_from.entry(solver.options, int(at[0]))) if at.size
                            else solve_and_verify(solver, v, seeds=start_from))
             except (GaitFailure, ValueError) as exc:
                 failures[v] = f"{v:.3f} m/s: {exc}"
@@ -248,19 +248,6 @@ def interval_picks(solver, table: SeedTable, log=print) -> np.ndarray:
             f"{iterations[0]} / {iterations[1]} (None: not within the budget); picks {table.speeds[k + pick]:.2f}")
         picks.append(pick)
     return np.array(picks, dtype=int)
-
-
-def _verified_entry(solver, table: SeedTable, k: int):
-    """The table's k-th optimum as a GaitResult, sampled and verified on the 1 kHz grid."""
-    from bipgait_ros.gait.pipeline import GaitFailure, GaitResult
-    from bipgait_ros.gait.verify import sample_and_verify
-
-    solution = table.entry(solver.options, k)
-    cycle = sample_and_verify(solver.nlp, solution)
-    if not cycle.verification["passed"]:
-        raise GaitFailure("verification_failed", f"the table's optimum at {solution.speed} m/s violates "
-                          "constraints on the 1 kHz grid: " + "; ".join(cycle.verification["failures"]), solution)
-    return GaitResult(solution, cycle)
 
 
 def polish_optima(solver, speeds: list[float], best: dict, log=print, passes: int = 2,
