@@ -18,6 +18,8 @@ import numpy as np
 
 from bipgait_ros.gait.derivatives import StructuredDerivatives
 from bipgait_ros.gait.guess import GuessShape, initial_guess
+from bipgait_ros.gait.ipm import STOPPED as IPM_STOPPED
+from bipgait_ros.gait.ipm import CondensedIPM, IpmOptions
 from bipgait_ros.gait.nlp import CYCLE_STEP, GaitNLP, GaitOptions, StepKind
 from bipgait_ros.model.robot import RobotParams
 
@@ -259,6 +261,8 @@ class _IterationCallback(ca.Callback):
 class GaitSolver:
     """IPOPT on a :class:`GaitNLP`; build once, solve many speeds (or boundary states)."""
 
+    name = "ipopt"
+
     def __init__(self, robot: RobotParams, options: GaitOptions = GaitOptions(), nlp: GaitNLP | None = None,
                  compile_dir=None, kind: StepKind = CYCLE_STEP):
         started = time.perf_counter()
@@ -391,7 +395,8 @@ class GaitSolver:
             sol, stats, elapsed = self._run(p, z, lam, settings, rows, on_progress, cancel, left, offset=done)
             rounds.append({"rows": len(self.nlp.lbg) if rows is None else len(rows), "status": stats["return_status"],
                            "iterations": int(stats["iter_count"]), "solve_s": elapsed,
-                           "evaluation_s": sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_"))})
+                           "evaluation_s": sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_")),
+                           **({"fallback": stats["fallback"]} if "fallback" in stats else {})})
             z = np.array(sol["x"]).ravel()
             lam_g = np.array(sol["lam_g"]).ravel()
             if rows is not None:
@@ -414,12 +419,13 @@ class GaitSolver:
         status = rounds[-1]["status"]
         if status == "User_Requested_Stop" and cancel is not None and cancel.is_set():
             raise SolveCancelled(f"solve ({origin}) cancelled after {sum(r['iterations'] for r in rounds)} iterations")
+        stopped = status == "User_Requested_Stop" and budget != Budget()
         report = SolverReport(
-            name="ipopt", status=status, success=status in IPOPT_SUCCESS,
+            name=self.name, status=status, success=status in IPOPT_SUCCESS,
             iterations=sum(r["iterations"] for r in rounds), solve_time_s=sum(r["solve_s"] for r in rounds),
             setup_time_s=self.setup_time_s, evaluation_time_s=sum(r["evaluation_s"] for r in rounds),
-            message=f"stopped at its budget of {budget}"
-            if status == "User_Requested_Stop" and budget != Budget() else "",
+            message="; ".join([f"stopped at its budget of {budget}"] * stopped + [r["fallback"] for r in rounds
+                                                                                   if "fallback" in r]),
         )
         notes = {} if screening is None else {"screening": rounds}
         if speed is None:  # a non-periodic step: its mean speed, l_s / step time
@@ -444,6 +450,68 @@ class GaitSolver:
             sol = solver(x0=z0, p=p, lbx=self.nlp.lbz, ubx=self.nlp.ubz, lbg=lbg, ubg=ubg, **extra)
             elapsed = time.perf_counter() - started
             return sol, solver.stats(), elapsed
+
+
+IPM_MAX_ITER = 150
+"""Where the condensed interior-point method hands over to IPOPT: from the bridge guess
+a transition takes it 30-60 iterations (docs/SOLVER.md)."""
+
+IPM_INSTANCES = 16
+"""Interior-point instances kept per solver (one per set of screened rows)."""
+
+
+class CondensedSolver(GaitSolver):
+    """:class:`GaitSolver` whose runs go to the interior-point method on the condensed
+    system (:mod:`~bipgait_ros.gait.ipm`, issue 12) and, where it stops short of an
+    optimum (its line search would need a restoration phase, or IPM_MAX_ITER), to IPOPT
+    from the same start; the report's message says so. The same NLP, the same
+    derivatives, the same warm starts, screening rounds, budgets and verification."""
+
+    name = "condensed"
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._ipms: OrderedDict = OrderedDict()
+
+    def _ipm(self, rows) -> CondensedIPM:
+        key = None if rows is None else rows.tobytes()
+        if key not in self._ipms:
+            nlp, derivatives = self.derivatives.restricted(rows)
+            self._ipms[key] = CondensedIPM(nlp, derivatives["grad_f"], derivatives["jac_g"], derivatives["hess_lag"],
+                                           IpmOptions(tol=self.options.tol, max_iter=IPM_MAX_ITER))
+            if len(self._ipms) > IPM_INSTANCES:
+                self._ipms.popitem(last=False)
+        self._ipms.move_to_end(key)
+        return self._ipms[key]
+
+    def _run(self, p, z0, multipliers, settings, rows, on_progress, cancel, budget: Budget, offset: int):
+        warm = multipliers is not None and settings.multipliers
+        sel = slice(None) if rows is None else rows
+        started = time.perf_counter()
+
+        def stop(k: int, f: float, violation: float) -> bool:
+            elapsed = time.perf_counter() - started
+            if on_progress is not None:
+                on_progress(Progress(offset + k, f * self.nlp.cost_scale, violation, elapsed))
+            return (cancel is not None and cancel.is_set()) or budget.exceeded(k, elapsed)
+
+        with self._lock:
+            result = self._ipm(rows).solve(z0, p, self.nlp.lbz, self.nlp.ubz, self.nlp.lbg[sel], self.nlp.ubg[sel],
+                                           multipliers[0] if warm else None, multipliers[1][sel] if warm else None,
+                                           push=settings.push, stop=stop)
+        stats = {"return_status": result.status, "iter_count": result.iterations,
+                 "t_wall_nlp_condensed": result.evaluation_s}
+        if result.success or result.status == IPM_STOPPED:
+            return {"x": result.x, "lam_x": result.lam_x, "lam_g": result.lam_g}, stats, result.solve_s
+        left = Budget(None if budget.iterations is None else max(budget.iterations - result.iterations, 0),
+                      None if budget.seconds is None else max(budget.seconds - result.solve_s, 0.0))
+        sol, ipopt_stats, elapsed = super()._run(p, z0, multipliers, settings, rows, on_progress, cancel, left,
+                                                 offset + result.iterations)
+        stats = {**ipopt_stats, "iter_count": int(ipopt_stats["iter_count"]) + result.iterations,
+                 "t_wall_nlp_condensed": result.evaluation_s,
+                 "fallback": f"condensed IPM: {result.status} after {result.iterations} iterations "
+                             f"({result.message or 'no optimum'}); IPOPT from the same start"}
+        return sol, stats, elapsed + result.solve_s
 
 
 def _scattered(values, rows, n) -> np.ndarray:

@@ -194,12 +194,15 @@ def rest_stance(phases: Phases) -> BoundaryState:
 
 
 class StepSolvers:
-    """The IPOPT solvers of the three step NLPs for one robot and options, built on first
-    use (a few seconds each; the first build on a machine compiles their blocks)."""
+    """The solvers of the three step NLPs for one robot and options, built on first use
+    (a few seconds each; the first build on a machine compiles their blocks).
+    ``step_solver``: the class solving the non-periodic steps (IPOPT's GaitSolver, or
+    solve.CondensedSolver)."""
 
     def __init__(self, robot: RobotParams, options: GaitOptions = GaitOptions(), cycle: GaitSolver | None = None,
-                 compile_dir=None):
+                 compile_dir=None, step_solver: type[GaitSolver] = GaitSolver):
         self.robot, self.options, self.compile_dir = robot, options, compile_dir
+        self.step_solver = step_solver
         self._solvers = {"cycle": cycle} if cycle is not None else {}
         self._nlps = {}
         self._rest = None
@@ -215,8 +218,9 @@ class StepSolvers:
 
     def get(self, kind) -> GaitSolver:
         if kind.name not in self._solvers:
-            self._solvers[kind.name] = GaitSolver(self.robot, self.options, nlp=self._nlps.get(kind.name),
-                                                  compile_dir=self.compile_dir, kind=kind)
+            solver = GaitSolver if kind.periodic else self.step_solver
+            self._solvers[kind.name] = solver(self.robot, self.options, nlp=self._nlps.get(kind.name),
+                                              compile_dir=self.compile_dir, kind=kind)
         return self._solvers[kind.name]
 
     @property
