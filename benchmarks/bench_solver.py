@@ -51,16 +51,16 @@ def one_run(solver_name: str, speed: float, mode: str, screened: bool) -> dict:
     from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
     from bipgait_ros.gait.seeds import find_seed_table
     from bipgait_ros.gait.slsqp import SlsqpSolver
-    from bipgait_ros.gait.solve import SCREENING, GaitSolver
+    from bipgait_ros.gait.solve import SCREENING, CondensedSolver, GaitSolver
     from bipgait_ros.model.robot import load_robot
     from bipgait_ros.service.settings import packaged_robot_file
 
     robot = load_robot(packaged_robot_file())
     started = time.perf_counter()
-    solver = (SlsqpSolver if solver_name == "slsqp" else GaitSolver)(robot, GaitOptions())
+    solver = {"ipopt": GaitSolver, "slsqp": SlsqpSolver, "condensed": CondensedSolver}[solver_name](robot, GaitOptions())
     setup = time.perf_counter() - started
     screening = SCREENING if screened else None
-    ipopt = solver if solver_name == "ipopt" else GaitSolver(robot, GaitOptions())
+    ipopt = solver if isinstance(solver, GaitSolver) else GaitSolver(robot, GaitOptions())
     seeds = None
     if mode in ("seed", "warm", "transition"):
         seeds, note = find_seed_table(robot.source_sha256, ipopt.options, ipopt.nlp)
@@ -70,7 +70,8 @@ def one_run(solver_name: str, speed: float, mode: str, screened: bool) -> dict:
         from bipgait_ros.gait.nlp import BOUNDED_STEP
         from bipgait_ros.gait.steps import StepSolvers, solve_transition
 
-        solvers = StepSolvers(robot, ipopt.options, cycle=ipopt)
+        solvers = StepSolvers(robot, ipopt.options, cycle=ipopt,
+                              step_solver=CondensedSolver if solver_name == "condensed" else GaitSolver)
         a, b = (solve_and_verify(ipopt, v, seeds=seeds) for v in (neighbour(speed), speed))
         solvers.get(BOUNDED_STEP)  # its set-up is not the solve's
         started = time.perf_counter()
@@ -131,7 +132,7 @@ def main() -> int:
     for solver_name in args.solvers.split(","):
         for speed in (float(v) for v in args.speeds.split(",")):
             for mode, screening in ((m, sc) for m in args.modes.split(",") for sc in args.screening.split(",")
-                                    if sc == "off" or (m in ("warm", "seed") and solver_name == "ipopt")):
+                                    if sc == "off" or (m in ("warm", "seed") and solver_name != "slsqp")):
                 runs = []
                 for _ in range(args.repeats):
                     try:

@@ -9,10 +9,11 @@ solves
     [ W + Sigma_x + delta_w I + J_I^T D J_I    J_E^T      ] [dx  ]   [ -r_x - J_I^T (D c_I + r_s) ]
     [ J_E                                      -delta_c I ] [dy_E] = [ -c_E                        ]
 
-(D = Sigma_s + delta_w): the unknowns and the ~119 equalities, dense. Where W + Sigma_x +
-J_I^T D J_I is positive definite a Cholesky factorisation and the equalities' Schur
-complement give the step and show the inertia right; elsewhere LAPACK's Bunch-Kaufman
-factorisation of the whole matrix counts its eigenvalues' signs, as IPOPT's inertia test.
+(D = Sigma_s + delta_w): the unknowns and the ~119 equalities, dense. With J_E of full
+rank the step comes from J_E's null space, where the reduced Hessian's Cholesky factor
+exists exactly when the matrix has the inertia IPOPT requires; a rank-deficient J_E
+(delta_c > 0) goes to LAPACK's Bunch-Kaufman factorisation of the whole matrix, whose
+block-diagonal factor counts the eigenvalues' signs.
 
 The algorithm is IPOPT's (Waechter & Biegler, Math. Program. 106, 2006; the IPOPT
 options named here have IPOPT's defaults) on the same NLP: gradient-based scaling at the
@@ -42,6 +43,8 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 from scipy.linalg import lapack
 
+import os
+_TRACE = bool(os.environ.get("IPM_TRACE"))
 SUCCESS = "Solve_Succeeded"
 RESTORATION_NEEDED = "Restoration_Needed"
 MAX_ITER = "Maximum_Iterations_Exceeded"
@@ -221,7 +224,7 @@ class CondensedIPM:
                 status, message = NUMERICAL, f"no factorisation with the right inertia at iteration {k}"
                 break
             if free:
-                step, mu = self._free_step(nlp, pt, system, dual, primal)
+                step, mu = self._free_step(nlp, pt, system)
                 filt = []  # the barrier problem changes with mu
             else:
                 step = system.step(pt, np.full(len(pt.v), mu))
@@ -248,6 +251,9 @@ class CondensedIPM:
                         trial = candidate
                         break
                 alpha /= 2
+            if _TRACE:
+                print(f"{k:3d} {'free' if free else 'mono'} mu {mu:.1e} err {error:.2e} d {dual:.1e} p {primal:.1e} "
+                      f"a_max {alpha_max:.2e} a {alpha:.2e} a_v {alpha_v:.2e} f {pt.f:.10g} th {th:.2e}")
             if trial is None:
                 if free:  # the monotone mode from this point
                     free, reference, filt = False, error, []
@@ -267,7 +273,7 @@ class CondensedIPM:
                          status=status, iterations=k, solve_s=time.perf_counter() - started,
                          evaluation_s=self.seconds_in_evaluations() - spent, message=message)
 
-    def _free_step(self, nlp: "_Scaled", pt: "_Point", system: "_Factorised", dual: float, primal: float):
+    def _free_step(self, nlp: "_Scaled", pt: "_Point", system: "_Factorised"):
         """The step and mu of the free barrier mode: IPOPT's quality-function oracle.
         The step towards complementarity sigma * (the mean complementarity) is affine in
         sigma (two back-solves); sigma minimises the predicted KKT error after the step,
@@ -279,6 +285,10 @@ class CondensedIPM:
         centred = system.step(pt, np.full(len(pt.v), average))
         d_dist, d_v = centred.ddist - affine.ddist, centred.dv - affine.dv
         n_c = max(len(pt.v), 1)
+        r_x, r_s = nlp._lagrangian_gradient(pt, pt.v)
+        dual = math.sqrt((float(r_x @ r_x) + float(r_s @ r_s)) / (len(r_x) + len(r_s)))
+        c = np.concatenate([pt.g[nlp.E] - nlp.bE, pt.g[nlp.I] - pt.s])
+        primal = math.sqrt(float(c @ c) / max(len(c), 1))
 
         def quality(sigma):
             ddist, dv = affine.ddist + sigma * d_dist, affine.dv + sigma * d_v
@@ -504,28 +514,25 @@ class _Scaled:
         # delta_w also on the slacks' block, as IPOPT adds it (on the unknowns alone a warm
         # start took 64 iterations instead of 21): + delta_w J_I^T J_I, formed when needed
         gram = None
-        delta_w = delta_c = 0.0
-        for attempt in range(60):
+        null_space = _NullSpace.of(JEd)
+        # a rank-deficient J_E (IPOPT finds it as zero pivots) is regularised by delta_c
+        delta_w, delta_c = 0.0, (0.0 if null_space is not None else 1e-8 * max(pt.mean_complementarity(), 1e-20) ** 0.25)
+        for _ in range(60):
             W = base
             if delta_w > 0.0:
                 gram = self.blockI.gram(pt.jac, np.ones(len(sig_s))) if gram is None else gram
                 W = base + delta_w * gram
                 W.flat[:: n + 1] += delta_w
-            solver = _SchurSolver.factorised(W, JEd, delta_c)
-            if solver is None:
+            solver = None
+            if null_space is not None:
+                solver = null_space.factorised(W)  # None: the inertia is wrong
+            else:
                 K = np.empty((n + nE, n + nE))
                 K[:n, :n], K[n:, :n], K[:n, n:] = W, JEd, JEd.T
                 K[n:, n:] = -delta_c * np.eye(nE)
                 factor, pivots, info = lapack.dsytrf(K, lower=1)
-                if info >= 0:
-                    pos, neg, nul = _inertia(factor, pivots, ZERO_PIVOT)
-                    if pos == n and neg == nE and nul == 0:
-                        solver = _LdlSolver(factor, pivots)
-                    elif (nul > 0 or neg < nE) and delta_c == 0.0 and attempt > 0:
-                        # a zero pivot, or too few negative ones: the equalities' Jacobian
-                        # is (numerically) rank deficient
-                        delta_c = 1e-8 * max(pt.mean_complementarity(), 1e-20) ** 0.25
-                        continue
+                if info >= 0 and _inertia(factor, pivots, ZERO_PIVOT) == (n, nE, 0):
+                    solver = _LdlSolver(factor, pivots)
             if solver is not None:
                 return _Factorised(self, solver, sig_s + delta_w), (delta_w if delta_w > 0 else delta_w_last)
             if delta_w == 0.0:
@@ -537,31 +544,49 @@ class _Scaled:
         return None, delta_w_last
 
 
-class _SchurSolver:
-    """[W, A^T; A, -delta_c I] solved by Cholesky factors of W and of the Schur complement
-    A W^-1 A^T + delta_c I: both exist exactly when the matrix has the inertia the
-    interior-point method needs with W positive definite."""
+class _NullSpace:
+    """The saddle-point system [W, A^T; A, 0] of a full-row-rank A by its null space:
+    A^T = [Y Z] [R; 0]. Its inertia is (n, m, 0) exactly when Z^T W Z is positive
+    definite (then a Cholesky factor of it exists), the test IPOPT makes on the whole
+    matrix; the QR factorisation serves every delta_w of an iteration."""
 
-    def __init__(self, w_factor, schur_factor, a: np.ndarray):
-        self.w_factor, self.schur_factor, self.a = w_factor, schur_factor, a
+    RANK_TOLERANCE = 1e-10
+
+    def __init__(self, a: np.ndarray, q: np.ndarray, r: np.ndarray):
+        m = a.shape[0]
+        self.a, self.y, self.z, self.r = a, q[:, :m], q[:, m:], r[:m, :m]
 
     @classmethod
-    def factorised(cls, w: np.ndarray, a: np.ndarray, delta_c: float) -> "_SchurSolver | None":
+    def of(cls, a: np.ndarray) -> "_NullSpace | None":
+        q, r = sla.qr(a.T, check_finite=False)
+        d = np.abs(np.diag(r))
+        if d.size and d.min() <= cls.RANK_TOLERANCE * max(d.max(), 1e-300):
+            return None
+        return cls(a, q, r)
+
+    def factorised(self, w: np.ndarray) -> "_NullSpaceSolver | None":
+        wz = w @ self.z
         try:
-            w_factor = sla.cho_factor(w, lower=True, check_finite=False)
-            y = sla.cho_solve(w_factor, a.T, check_finite=False)
-            schur = a @ y
-            schur.flat[:: len(schur) + 1] += delta_c
-            return cls(w_factor, sla.cho_factor(schur, lower=True, check_finite=False), a)
+            return _NullSpaceSolver(self, w, sla.cho_factor(self.z.T @ wz, lower=True, check_finite=False))
         except np.linalg.LinAlgError:
             return None
 
+
+class _NullSpaceSolver:
+    def __init__(self, space: _NullSpace, w: np.ndarray, reduced_factor):
+        self.space, self.w, self.reduced_factor = space, w, reduced_factor
+
     def solve(self, rhs: np.ndarray) -> np.ndarray:
-        n = len(self.w_factor[0])
+        """dx = Y a + Z b with R^T a = r2 (A dx = r2), (Z^T W Z) b = Z^T (r1 - W Y a), and
+        R dy = Y^T (r1 - W dx) (the rows of the first block along Y)."""
+        sp_, n = self.space, self.w.shape[0]
         r1, r2 = rhs[:n], rhs[n:]
-        w_r1 = sla.cho_solve(self.w_factor, r1, check_finite=False)
-        dy = sla.cho_solve(self.schur_factor, self.a @ w_r1 - r2, check_finite=False)
-        return np.concatenate([w_r1 - sla.cho_solve(self.w_factor, self.a.T @ dy, check_finite=False), dy])
+        a = sla.solve_triangular(sp_.r, r2, trans="T", check_finite=False)
+        ya = sp_.y @ a
+        b = sla.cho_solve(self.reduced_factor, sp_.z.T @ (r1 - self.w @ ya), check_finite=False)
+        dx = ya + sp_.z @ b
+        dy = sla.solve_triangular(sp_.r, sp_.y.T @ (r1 - self.w @ dx), check_finite=False)
+        return np.concatenate([dx, dy])
 
 
 class _LdlSolver:

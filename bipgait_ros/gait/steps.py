@@ -37,7 +37,7 @@ from bipgait_ros.gait.cycle import GaitCycle
 from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, STOP_STEP, GaitNLP, GaitOptions, StepKind, boundary_parameters
 from bipgait_ros.gait.phases import Phases
 from bipgait_ros.gait.pipeline import INFEASIBLE_STATUSES, GaitFailure, GaitResult
-from bipgait_ros.gait.solve import GaitSolution, GaitSolver
+from bipgait_ros.gait.solve import CondensedSolver, GaitSolution, GaitSolver
 from bipgait_ros.gait.transitions import SWAP, X_M, next_step_frame, toe_off_posture
 from bipgait_ros.gait.verify import FORCE_SWAP, U_SWAP, sample_step
 from bipgait_ros.model.dynamics import BipedDynamics
@@ -196,11 +196,13 @@ def rest_stance(phases: Phases) -> BoundaryState:
 class StepSolvers:
     """The solvers of the three step NLPs for one robot and options, built on first use
     (a few seconds each; the first build on a machine compiles their blocks).
-    ``step_solver``: the class solving the non-periodic steps (IPOPT's GaitSolver, or
-    solve.CondensedSolver)."""
+    ``step_solver``: the class solving the non-periodic steps: the condensed
+    interior-point method with IPOPT after it (solve.CondensedSolver; transitions from
+    their bridge guesses in 0.6-1.9 s where IPOPT alone takes 1.1-6 s, docs/WALKING.md),
+    or IPOPT alone (GaitSolver). Cycles are IPOPT's (screened warm starts, cold guesses)."""
 
     def __init__(self, robot: RobotParams, options: GaitOptions = GaitOptions(), cycle: GaitSolver | None = None,
-                 compile_dir=None, step_solver: type[GaitSolver] = GaitSolver):
+                 compile_dir=None, step_solver: type[GaitSolver] = CondensedSolver):
         self.robot, self.options, self.compile_dir = robot, options, compile_dir
         self.step_solver = step_solver
         self._solvers = {"cycle": cycle} if cycle is not None else {}

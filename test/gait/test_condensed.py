@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from bipgait_ros.gait.ipm import (MAX_ITER, SUCCESS, CondensedIPM, IpmOptions, _inertia, _LdlSolver,
-                                  _SchurSolver)
+                                  _NullSpace)
 from bipgait_ros.gait.nlp import GaitOptions
 from bipgait_ros.gait.pipeline import WARM_SETTINGS
 from bipgait_ros.gait.solve import SCREENING, Budget, CondensedSolver, SolveCancelled
@@ -34,18 +34,24 @@ def test_inertia_is_the_eigenvalues_signs():
     assert _inertia(factor, pivots, 1e-300) == (1, 1, 1)
 
 
-def test_schur_solver_solves_the_saddle_point_system_and_refuses_an_indefinite_w():
+def test_null_space_solver_solves_the_saddle_point_system_and_tells_its_inertia():
+    """W indefinite but positive definite on A's null space: the right inertia, the same
+    solution as a dense solve and as the Bunch-Kaufman path; negative there: refused."""
     rng = np.random.default_rng(4)
     a = rng.normal(size=(3, 8))
     b = rng.normal(size=(8, 8))
-    w = b @ b.T + np.eye(8)
-    k = np.block([[w, a.T], [a, -1e-9 * np.eye(3)]])
+    w = b @ b.T + np.eye(8) - 3.0 * a.T @ a  # indefinite, as the condensed W often is
+    k = np.block([[w, a.T], [a, np.zeros((3, 3))]])
     rhs = rng.normal(size=11)
-    solver = _SchurSolver.factorised(w, a, 1e-9)
+    space = _NullSpace.of(a)
+    solver = space.factorised(w)
+    assert np.min(np.linalg.eigvalsh(w)) < 0 and solver is not None
     assert np.allclose(solver.solve(rhs), np.linalg.solve(k, rhs), rtol=1e-9, atol=1e-12)
     factor, pivots, _ = lapack.dsytrf(k, lower=1)
+    assert _inertia(factor, pivots, 1e-300) == (8, 3, 0)
     assert np.allclose(_LdlSolver(factor, pivots).solve(rhs), np.linalg.solve(k, rhs), rtol=1e-9, atol=1e-12)
-    assert _SchurSolver.factorised(w - 20 * np.eye(8), a, 0.0) is None
+    assert space.factorised(-b @ b.T - np.eye(8)) is None
+    assert _NullSpace.of(np.vstack([a, a[0]])) is None  # rank deficient: to the LDL path
 
 
 def hs071() -> CondensedIPM:

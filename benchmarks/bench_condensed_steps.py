@@ -1,0 +1,109 @@
+"""Non-periodic steps solved by IPOPT and by the condensed interior-point method
+(solve.CondensedSolver, issue 12), side by side in one process: every transition between
+neighbouring atlas speeds (0.1 m/s apart, up and down) and start and stop steps, each from
+its own guess (steps.py), verified on the 1 kHz grid with its junctions.
+
+Not a test. The cycles come from the packaged seed table; the two solvers share the
+cycle solver and alternate which goes first. Per step: wall time of the solve with its
+verification, IPOPT's or the method's iterations, J, and whether the method handed over
+to IPOPT (its report's message).
+
+    .venv/bin/python benchmarks/bench_condensed_steps.py --out benchmarks/results/condensed_steps.json
+    .venv/bin/python benchmarks/bench_condensed_steps.py --speeds 0.4,0.5,0.6 --starts ""
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--speeds", default=",".join(f"{0.2 + 0.1 * i:.1f}" for i in range(15)),
+                    help="atlas speeds whose neighbours are joined by transitions (default 0.2..1.6)")
+    ap.add_argument("--starts", default="0.4", help="speeds of the start and stop steps (default 0.4: into and from 0.8 and "
+                    "1.2 m/s neither solver finds a verified one; walks start and stop through 0.4)")
+    ap.add_argument("--out", help="write the results as JSON here")
+    args = ap.parse_args()
+
+    from bipgait_ros.gait.nlp import GaitOptions
+    from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
+    from bipgait_ros.gait.seeds import find_seed_table
+    from bipgait_ros.gait.solve import CondensedSolver, GaitSolver
+    from bipgait_ros.gait.steps import StepSolvers, solve_problem, start_problem, stop_problem, transition_problem
+    from bipgait_ros.model.robot import load_robot
+    from bipgait_ros.service.settings import packaged_robot_file
+
+    robot = load_robot(packaged_robot_file())
+    cycle = GaitSolver(robot, GaitOptions())
+    seeds, note = find_seed_table(robot.source_sha256, cycle.options, cycle.nlp)
+    if seeds is None:
+        print(f"no seed table: {note}", file=sys.stderr)
+        return 1
+    speeds = [float(v) for v in args.speeds.split(",")]
+    starts = [float(v) for v in args.starts.split(",") if v]
+    cycles = {v: solve_and_verify(cycle, v, seeds=seeds) for v in sorted(set(speeds + starts))}
+    solvers = {name: StepSolvers(robot, cycle.options, cycle=cycle, step_solver=cls)
+               for name, cls in (("ipopt", GaitSolver), ("condensed", CondensedSolver))}
+    problems = []
+    for a, b in zip(speeds, speeds[1:]):
+        problems += [("transition", a, b), ("transition", b, a)]
+    problems += [(kind, v, v) for v in starts for kind in ("start", "stop")]
+    make = {"transition": lambda s, a, b: transition_problem(s, cycles[a], cycles[b]),
+            "start": lambda s, a, b: start_problem(s, cycles[b]), "stop": lambda s, a, b: stop_problem(s, cycles[a])}
+    load_start = os.getloadavg()[0]
+    rows = []
+    for i, (kind, a, b) in enumerate(problems):
+        row = {"kind": kind, "from": 0.0 if kind == "start" else a, "to": 0.0 if kind == "stop" else b}
+        order = ("ipopt", "condensed") if i % 2 == 0 else ("condensed", "ipopt")
+        for name in order:
+            problem = make[kind](solvers[name], a, b)
+            problem.solver  # its set-up is not the solve's
+            started = time.perf_counter()
+            try:
+                step = solve_problem(problem)
+                solution, verified, j = step.solution, True, step.figures["J"]
+            except GaitFailure as exc:
+                solution, verified, j = exc.solution, False, None
+            rep = solution.report if solution is not None else None
+            row[name] = {"total_s": time.perf_counter() - started, "verified": verified, "J": j,
+                         "iterations": rep.iterations if rep else None, "solve_s": rep.solve_time_s if rep else None,
+                         "status": rep.status if rep else None, "message": rep.message if rep else None,
+                         "start": solution.initial_guess if solution is not None else None}
+        rows.append(row)
+        ip, co = row["ipopt"], row["condensed"]
+        same = (ip["J"] is not None and co["J"] is not None and abs(co["J"] - ip["J"]) <= 1e-6 * abs(ip["J"]))
+        handed = "IPOPT from the same start" in (co["message"] or "")
+        print(f"{kind:10s} {row['from']:4.2f} -> {row['to']:4.2f}: ipopt {ip['total_s']:7.2f} s {ip['iterations']} it  "
+              f"condensed {co['total_s']:7.2f} s {co['iterations']} it{' (handed to IPOPT)' if handed else ''}  "
+              f"same J: {same}", flush=True)
+    done = [r for r in rows if r["ipopt"]["verified"] and r["condensed"]["verified"]]
+    summary = {}
+    if done:
+        summary = {name: {"median_total_s": statistics.median(r[name]["total_s"] for r in done),
+                          "sum_total_s": sum(r[name]["total_s"] for r in done),
+                          "median_iterations": statistics.median(r[name]["iterations"] for r in done)}
+                   for name in ("ipopt", "condensed")}
+        summary["handed_to_ipopt"] = sum("IPOPT from the same start" in (r["condensed"]["message"] or "") for r in rows)
+        summary["faster"] = sum(r["condensed"]["total_s"] < r["ipopt"]["total_s"] for r in done)
+        summary["verified_both"] = len(done)
+        summary["steps"] = len(rows)
+        print(json.dumps(summary, indent=1))
+    meta = {"date": datetime.date.today().isoformat(), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+            "python": platform.python_version(),
+            "load_average_1min": {"start": load_start, "end": os.getloadavg()[0]}}
+    if args.out:
+        os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
+        with open(args.out, "w") as f:
+            json.dump({"meta": meta, "summary": summary, "results": rows}, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
