@@ -1,5 +1,6 @@
-"""Solve times of IPOPT and SLSQP on the same NLP: cold, warm, from the seed table, and
-the transition step (issues 6 and 12).
+"""Solve times of IPOPT, the condensed interior-point method (solve.CondensedSolver) and
+SLSQP on the same NLP: cold, warm, from the seed table, and the transition step (issues 6
+and 12).
 
 Not a test. Every measurement runs in a fresh process (so no run benefits from another's
 caches); the driver reports the median over the repeats, model set-up separately, with
@@ -14,7 +15,8 @@ Modes:
               seed table (gait/seeds.py; at a table speed its own entry, between two the
               neighbour on the generating sweep's side);
   transition  the transition step from the gait 0.1 m/s away to this speed's (both cycles
-              from the seed table, untimed), from the bounded step's own guess (steps.py).
+              from the seed table by IPOPT, untimed), from the bounded step's own guess
+              (steps.py), by the solver named (SLSQP: IPOPT's).
 0.1 m/s away is the faster neighbour below 0.8 m/s (0.5 -> 0.4) and the slower above
 (1.2 -> 1.3). A run that exceeds --timeout is recorded as not finished within it.
 With --screening off,on the warm and seed modes run twice, on the whole NLP and with
@@ -23,6 +25,7 @@ solves and transitions are never screened.
 
     .venv/bin/python benchmarks/bench_solver.py --repeats 5 --out benchmarks/results/solver.json
     .venv/bin/python benchmarks/bench_solver.py --solvers ipopt --speeds 0.45,1.25 --modes cold,seed
+    .venv/bin/python benchmarks/bench_solver.py --solvers ipopt,condensed --modes warm,transition --screening off,on
     .venv/bin/python benchmarks/bench_solver.py --solvers ipopt --speeds 0.4,0.45,1.25,1.3 --modes warm,seed \
         --screening off,on --out benchmarks/results/solver_screening.json
 """
@@ -60,7 +63,8 @@ def one_run(solver_name: str, speed: float, mode: str, screened: bool) -> dict:
     solver = {"ipopt": GaitSolver, "slsqp": SlsqpSolver, "condensed": CondensedSolver}[solver_name](robot, GaitOptions())
     setup = time.perf_counter() - started
     screening = SCREENING if screened else None
-    ipopt = solver if isinstance(solver, GaitSolver) else GaitSolver(robot, GaitOptions())
+    # the untimed starts (the neighbour, the cycles a transition joins) are IPOPT's for every solver
+    ipopt = solver if type(solver) is GaitSolver else GaitSolver(robot, GaitOptions())
     seeds = None
     if mode in ("seed", "warm", "transition"):
         seeds, note = find_seed_table(robot.source_sha256, ipopt.options, ipopt.nlp)

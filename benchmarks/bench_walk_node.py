@@ -5,8 +5,8 @@ A node of its own (fresh cache and bag directories, ``--formulation``, default t
 node's default options, "quality") streams ``--from`` m/s (GetGait, looped);
 ``~/set_speed --to`` is then called and timed to its answer and to the first
 ``~/joint_states`` sample stamped at or after the answer's ``start_stamp``. Repeated
-``--repeats`` times (each repetition restarts the looped stream with GetGait ``--from``,
-which ends the walk): the first repetition gets the transition with nothing prewarmed
+``--repeats`` times (each later repetition first walks back to ``--from`` with
+``~/set_speed``: a GetGait does not replace a walk): the first repetition gets the transition with nothing prewarmed
 (the cycles from the node's GaitService, the walk worker started and its NLP built; the
 transition itself read from the packaged steps with the default options, solved with
 ``--formulation paper``); the later ones find it in the worker's cache, which is what a
@@ -55,11 +55,23 @@ def measure(args, node, received, lock, GetGait, SetSpeed):
     def call(srv_type, name, request, timeout=1800.0):
         return call_spun(node, srv_type, name, request, timeout, 0.005)
 
+    def first_sample_from(stamp):
+        while True:
+            with lock:
+                first = next((t for t, st in received if st >= stamp), None)
+            if first is not None:
+                return first
+            time.sleep(0.005)
+
     runs = []
     load = [os.getloadavg()[0]]
+    r = call(GetGait, "/bipgait/get_gait", GetGait.Request(speed=args.v_from))
+    assert r.success, r.message
     for rep in range(args.repeats):
-        r = call(GetGait, "/bipgait/get_gait", GetGait.Request(speed=args.v_from))
-        assert r.success, r.message
+        if rep > 0:  # back to --from by the walk's own steps (a GetGait does not replace a walk)
+            back = call(SetSpeed, "/bipgait/set_speed", SetSpeed.Request(speed=args.v_from))
+            assert back.accepted, back.reason
+            first_sample_from(stamp_ns(back.start_stamp))
         time.sleep(1.5)
         t0 = time.monotonic()
         s = call(SetSpeed, "/bipgait/set_speed", SetSpeed.Request(speed=args.v_to))
@@ -68,13 +80,7 @@ def measure(args, node, received, lock, GetGait, SetSpeed):
             runs.append({"repeat": rep, "accepted": False, "reason": s.reason, "answer_s": t_answer})
             print(runs[-1], flush=True)
             continue
-        start = stamp_ns(s.start_stamp)
-        while True:
-            with lock:
-                first = next((t for t, st in received if st >= start), None)
-            if first is not None:
-                break
-            time.sleep(0.005)
+        first = first_sample_from(stamp_ns(s.start_stamp))
         runs.append({"repeat": rep, "accepted": True, "answer_s": t_answer, "first_sample_s": first - t0,
                      "start_step": s.start_step, "start_time": s.start_time,
                      "kinds": [p.kind for p in s.planned_steps if p.index >= s.start_step]})

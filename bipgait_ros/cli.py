@@ -190,8 +190,9 @@ def add_solve_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--force-split", choices=("pinv", "torque_optimal"), default="pinv",
                    help="DS torques/forces: the paper's pseudo-inverse (eq. 16, default) or the "
                    "torque-optimal point of the solution line")
-    p.add_argument("--solver", choices=("ipopt", "slsqp"), default="ipopt",
-                   help="IPOPT (default) or SciPy's SLSQP on the same NLP")
+    p.add_argument("--solver", choices=("ipopt", "condensed", "slsqp"), default="ipopt",
+                   help="IPOPT (default), the interior-point method on the condensed system with IPOPT "
+                   "where it stops short (docs/SOLVER.md), or SciPy's SLSQP on the same NLP")
     p.add_argument("--multistart", action="store_true",
                    help="cold-solve from a grid of guesses (step length x DS share) in parallel "
                    "processes, keep the best verified optimum, report the spread in gait.json")
@@ -209,7 +210,7 @@ def run_solve(args: argparse.Namespace) -> int:
     from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
     from bipgait_ros.gait.seeds import find_seed_table
     from bipgait_ros.gait.slsqp import SlsqpSolver
-    from bipgait_ros.gait.solve import GaitSolver
+    from bipgait_ros.gait.solve import CondensedSolver, GaitSolver
     from bipgait_ros.model.robot import RobotConfigError, load_robot
     from bipgait_ros.progress import TerminalProgress
     from bipgait_ros.service.requests import InvalidRequest, check_speed
@@ -272,7 +273,7 @@ def run_solve(args: argparse.Namespace) -> int:
                         + "; ".join(r["failure"] for r in rows))
         result.solution.notes["multistart"] = {"spread": spread(rows), "starts": rows}
     else:
-        solver = (SlsqpSolver if args.solver == "slsqp" else GaitSolver)(robot, options)
+        solver = {"ipopt": GaitSolver, "condensed": CondensedSolver, "slsqp": SlsqpSolver}[args.solver](robot, options)
         seeds, start = None, "warm from " + args.warm_start if warm else "cold start"
         if warm is None and not args.no_seeds:
             seeds, note = find_seed_table(robot.source_sha256, options, solver.nlp, args.seeds)

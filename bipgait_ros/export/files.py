@@ -70,6 +70,7 @@ def gait_summary(cycle: GaitCycle, solution: GaitSolution) -> dict:
     out["solver"] = {
         "name": rep.name, "status": rep.status, "iterations": rep.iterations,
         "solve_time_s": rep.solve_time_s, "initial_guess": solution.initial_guess,
+        "message": rep.message,  # a budget stop, or the condensed method handing over to IPOPT
     }
     out["model_setup_time_s"] = rep.setup_time_s
     out["knots"] = {"ds": solution.options.knots_ds, "ss": solution.options.knots_ss}

@@ -262,3 +262,18 @@ def test_urdf_kinematics_at_the_solved_gait_match_the_model(solved, speed):
     cycle = read_result_dir(out, robot)
     model = URDF.from_xml_string(urdf_xml(robot).encode())
     assert check_served_kinematics(model, cycle, ros_period_from_cycle(cycle), every=11) > 20
+
+
+def test_the_condensed_solver_from_the_command_line(tmp_path):
+    """`--solver condensed` between two table speeds: the table's warm start, screened, by
+    the condensed interior-point method alone, verified, the same optimum as IPOPT's."""
+    runs = {}
+    for name in ("condensed", "ipopt"):
+        proc = subprocess.run(bipgait("solve", "--speed", "1.275", "--solver", name, "--out", str(tmp_path / name)),
+                              capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        runs[name] = json.loads((tmp_path / name / "gait.json").read_text())
+    solver = runs["condensed"]["solver"]
+    assert solver["name"] == "condensed" and "IPOPT" not in solver["message"]
+    assert "seed table" in solver["initial_guess"]
+    assert runs["condensed"]["J"] == pytest.approx(runs["ipopt"]["J"], rel=1e-6)
