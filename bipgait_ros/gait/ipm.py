@@ -43,8 +43,6 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 from scipy.linalg import lapack
 
-import os
-_TRACE = bool(os.environ.get("IPM_TRACE"))
 SUCCESS = "Solve_Succeeded"
 RESTORATION_NEEDED = "Restoration_Needed"
 MAX_ITER = "Maximum_Iterations_Exceeded"
@@ -193,7 +191,7 @@ class CondensedIPM:
         nlp = _Scaled(self, p, lbx, ubx, lbg, ubg, x0)
         warm = lam_x0 is not None and lam_g0 is not None
         pt = nlp.start(x0, lam_x0 if warm else None, lam_g0 if warm else None,
-                       (push if push is not None else o.bound_push) if warm else o.bound_push)
+                       push if warm and push is not None else o.bound_push)
         mu = pt.mean_complementarity() if warm else o.mu_init
         free, errors, reference = True, [], math.inf
         theta_0 = nlp.theta(pt)
@@ -251,9 +249,6 @@ class CondensedIPM:
                         trial = candidate
                         break
                 alpha /= 2
-            if _TRACE:
-                print(f"{k:3d} {'free' if free else 'mono'} mu {mu:.1e} err {error:.2e} d {dual:.1e} p {primal:.1e} "
-                      f"a_max {alpha_max:.2e} a {alpha:.2e} a_v {alpha_v:.2e} f {pt.f:.10g} th {th:.2e}")
             if trial is None:
                 if free:  # the monotone mode from this point
                     free, reference, filt = False, error, []
