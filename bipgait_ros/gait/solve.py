@@ -453,8 +453,9 @@ class GaitSolver:
 
 
 IPM_MAX_ITER = 150
-"""Where the condensed interior-point method hands over to IPOPT: from the bridge guess
-a transition takes it 30-60 iterations (docs/SOLVER.md)."""
+"""Where the condensed interior-point method hands over to IPOPT: from their bridge
+guesses the transitions between neighbouring atlas speeds took it 30-123 iterations,
+median 50 (docs/SOLVER.md)."""
 
 IPM_INSTANCES = 16
 """Interior-point instances kept per solver (one per set of screened rows)."""

@@ -197,9 +197,10 @@ class StepSolvers:
     """The solvers of the three step NLPs for one robot and options, built on first use
     (a few seconds each; the first build on a machine compiles their blocks).
     ``step_solver``: the class solving the non-periodic steps: the condensed
-    interior-point method with IPOPT after it (solve.CondensedSolver; transitions from
-    their bridge guesses in 0.6-1.9 s where IPOPT alone takes 1.1-6 s, docs/WALKING.md),
-    or IPOPT alone (GaitSolver). Cycles are IPOPT's (screened warm starts, cold guesses)."""
+    interior-point method with IPOPT after it (solve.CondensedSolver: the 28 transitions
+    between neighbouring atlas speeds in a median 0.85 s against IPOPT's 1.27 s, the same
+    optima; docs/WALKING.md), or IPOPT alone (GaitSolver). Cycles are IPOPT's (screened
+    warm starts, cold guesses)."""
 
     def __init__(self, robot: RobotParams, options: GaitOptions = GaitOptions(), cycle: GaitSolver | None = None,
                  compile_dir=None, step_solver: type[GaitSolver] = CondensedSolver):
