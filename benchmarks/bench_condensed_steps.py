@@ -27,8 +27,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--speeds", default=",".join(f"{0.2 + 0.1 * i:.1f}" for i in range(15)),
                     help="atlas speeds whose neighbours are joined by transitions (default 0.2..1.6)")
-    ap.add_argument("--starts", default="0.4", help="speeds of the start and stop steps (default 0.4: into and from 0.8 and "
-                    "1.2 m/s neither solver finds a verified one; walks start and stop through 0.4)")
+    ap.add_argument("--starts", default="0.4",
+                    help="speeds of the start and stop steps (default 0.4: into and from 0.8 and 1.2 m/s neither "
+                    "solver finds a verified one; walks start and stop through 0.4)")
     ap.add_argument("--out", help="write the results as JSON here")
     args = ap.parse_args()
 

@@ -62,7 +62,6 @@ class IpmOptions:
     tol: float = 1e-8
     max_iter: int = 100
     constr_viol_tol: float = 1e-4     # unscaled, as IPOPT's
-    mu_init: float = 0.1              # a start without multipliers; a warm start's mu is its mean complementarity
     bound_push: float = 1e-2          # a warm start: its WarmSettings' push
     bound_relax_factor: float = 1e-8
     mu_min: float = 1e-11
@@ -192,7 +191,7 @@ class CondensedIPM:
         warm = lam_x0 is not None and lam_g0 is not None
         pt = nlp.start(x0, lam_x0 if warm else None, lam_g0 if warm else None,
                        push if warm and push is not None else o.bound_push)
-        mu = pt.mean_complementarity() if warm else o.mu_init
+        mu = pt.mean_complementarity()  # the free mode's oracle sets mu at once (no mu_init)
         free, errors, reference = True, [], math.inf
         theta_0 = nlp.theta(pt)
         theta_max, theta_min = 1e4 * max(1.0, theta_0), 1e-4 * max(1.0, theta_0)
@@ -511,7 +510,8 @@ class _Scaled:
         gram = None
         null_space = _NullSpace.of(JEd)
         # a rank-deficient J_E (IPOPT finds it as zero pivots) is regularised by delta_c
-        delta_w, delta_c = 0.0, (0.0 if null_space is not None else 1e-8 * max(pt.mean_complementarity(), 1e-20) ** 0.25)
+        delta_w = 0.0
+        delta_c = 0.0 if null_space is not None else 1e-8 * max(pt.mean_complementarity(), 1e-20) ** 0.25
         for _ in range(60):
             W = base
             if delta_w > 0.0:
