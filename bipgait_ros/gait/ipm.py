@@ -166,6 +166,7 @@ class CondensedIPM:
         self.n = fg.nnz_in(0)
         self._fg, self._grad, self._jac, self._hess = (_Call(f) for f in (fg, grad_f, jac_g, hess_lag))
         self._jac_sparsity = jac_g.sparsity_out(1)
+        self._jac_rows = np.array(self._jac_sparsity.row(), dtype=np.int64)  # converted once, not per solve
         hs = hess_lag.sparsity_out(0)
         self._hess_index = (np.array(hs.row()), np.repeat(np.arange(hs.size2()), np.diff(np.array(hs.colind()))))
         self._blocks: dict = {}
@@ -371,10 +372,10 @@ class _Scaled:
         _, grad = ipm._grad(x, self.p)
         _, jnz = ipm._jac(x, self.p)
         row_max = np.zeros(self.m)
-        np.maximum.at(row_max, np.array(ipm._jac_sparsity.row()), np.abs(jnz))
+        np.maximum.at(row_max, ipm._jac_rows, np.abs(jnz))
         self.obj_scale = min(1.0, o.nlp_scaling_max_gradient / max(float(np.max(np.abs(grad))), 1e-300))
         self.row_scale = np.minimum(1.0, o.nlp_scaling_max_gradient / np.maximum(row_max, 1e-300))
-        self._jnz_scale = self.row_scale[np.array(ipm._jac_sparsity.row())]
+        self._jnz_scale = self.row_scale[ipm._jac_rows]
         self.bE = lbg[self.E] * self.row_scale[self.E]
 
         def relaxed(bounds, sign):  # IPOPT's bound_relax_factor: both solve the same NLP
@@ -409,11 +410,9 @@ class _Scaled:
         pt.f, pt.grad, pt.g = float(f[0]) * self.obj_scale, grad * self.obj_scale, g * self.row_scale
         pt.jac = jnz * self._jnz_scale
         pt.JE, pt.JI = self.blockE.csc(pt.jac), self.blockI.csc(pt.jac)
-        y = np.zeros(self.m)
-        y[self.E], y[self.I] = pt.yE, pt.yI
         rows, cols = ipm._hess_index
         h = np.zeros((self.n, self.n))
-        h[rows, cols] = ipm._hess(pt.x, self.p, [self.obj_scale], y * self.row_scale)[0]
+        h[rows, cols] = ipm._hess(pt.x, self.p, [self.obj_scale], self._y(pt) * self.row_scale)[0]
         pt.H = h + np.triu(h, 1).T
         return pt
 
@@ -489,10 +488,14 @@ class _Scaled:
 
     def unscaled(self, pt: _Point):
         """x and CasADi's multipliers of the unscaled NLP."""
+        lam_x = -(self.Bt @ pt.v)[: self.n]
+        return pt.x, lam_x / self.obj_scale, self._y(pt) * self.row_scale / self.obj_scale
+
+    def _y(self, pt: _Point) -> np.ndarray:
+        """The multipliers of all rows of g (scaled)."""
         y = np.zeros(self.m)
         y[self.E], y[self.I] = pt.yE, pt.yI
-        lam_x = -(self.Bt @ pt.v)[: self.n]
-        return pt.x, lam_x / self.obj_scale, y * self.row_scale / self.obj_scale
+        return y
 
     # the Newton system ------------------------------------------------------------------------
     def factorised(self, pt: _Point, delta_w_last: float):

@@ -77,6 +77,11 @@ class Budget:
     iterations: int | None = None
     seconds: float | None = None
 
+    def remaining(self, done: int, spent_s: float) -> "Budget":
+        """What is left after ``done`` iterations and ``spent_s`` seconds."""
+        return Budget(None if self.iterations is None else max(self.iterations - done, 0),
+                      None if self.seconds is None else max(self.seconds - spent_s, 0.0))
+
     def exceeded(self, done: int, elapsed_s: float) -> bool:
         return ((self.iterations is not None and done >= self.iterations)
                 or (self.seconds is not None and elapsed_s >= self.seconds))
@@ -390,8 +395,7 @@ class GaitSolver:
                                   lam_g=None if lam is None else lam[1])
         while True:
             done, spent = sum(r["iterations"] for r in rounds), sum(r["solve_s"] for r in rounds)
-            left = Budget(None if budget.iterations is None else budget.iterations - done,
-                          None if budget.seconds is None else budget.seconds - spent)
+            left = budget.remaining(done, spent)
             sol, stats, elapsed = self._run(p, z, lam, settings, rows, on_progress, cancel, left, offset=done)
             rounds.append({"rows": len(self.nlp.lbg) if rows is None else len(rows), "status": stats["return_status"],
                            "iterations": int(stats["iter_count"]), "solve_s": elapsed,
@@ -504,9 +508,8 @@ class CondensedSolver(GaitSolver):
                  "t_wall_nlp_condensed": result.evaluation_s}
         if result.success or result.status == IPM_STOPPED:
             return {"x": result.x, "lam_x": result.lam_x, "lam_g": result.lam_g}, stats, result.solve_s
-        left = Budget(None if budget.iterations is None else max(budget.iterations - result.iterations, 0),
-                      None if budget.seconds is None else max(budget.seconds - result.solve_s, 0.0))
-        sol, ipopt_stats, elapsed = super()._run(p, z0, multipliers, settings, rows, on_progress, cancel, left,
+        sol, ipopt_stats, elapsed = super()._run(p, z0, multipliers, settings, rows, on_progress, cancel,
+                                                 budget.remaining(result.iterations, result.solve_s),
                                                  offset + result.iterations)
         stats = {**ipopt_stats, "iter_count": int(ipopt_stats["iter_count"]) + result.iterations,
                  "t_wall_nlp_condensed": result.evaluation_s,
