@@ -386,7 +386,9 @@ def add_seeds_parser(subparsers) -> argparse.ArgumentParser:
         "between two speeds which of them starts a solve inside it in fewer iterations, and write the "
         "verified optima with their multipliers as seeds_<robot and options digest>.npz into --out. The "
         "package's table lives in bipgait_ros/data/seeds: regenerate it with `bipgait seeds "
-        "--out bipgait_ros/data/seeds` after changing config/bip.yaml or the default options.")
+        "--out bipgait_ros/data/seeds` after changing config/bip.yaml or the default options. Where the "
+        "package holds a table of another robot file with these options (the robot file before your change), "
+        "every speed starts from its optimum there instead of the sweep's cold start.")
     add_sweep_arguments(p, SEED_SPEEDS)
     p.add_argument("--no-polish", action="store_true",
                    help="keep the sweep's optima as they are (default: also solve every speed cold and "
@@ -396,7 +398,8 @@ def add_seeds_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--passes", type=int, default=2, help="polish passes of neighbour warm starts (default 2)")
     p.add_argument("--from-table", metavar="FILE", help="instead of a sweep, keep this seed table's optima "
                    "(verified again, not re-solved) and solve the speeds it lacks from it (then polish, unless "
-                   "--no-polish)")
+                   "--no-polish); a table of another robot file with these options keeps none and starts every "
+                   "speed from its optima")
     p.set_defaults(handler=run_seeds)
     return p
 
@@ -405,7 +408,8 @@ def run_seeds(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from bipgait_ros.gait.atlas import parse_speeds
-    from bipgait_ros.gait.seeds import SeedTable, build_seed_table, options_sha256, table_file_name
+    from bipgait_ros.gait.seeds import (SeedTable, build_seed_table, find_seed_table, options_sha256,
+                                        table_file_name)
     from bipgait_ros.gait.solve import GaitSolver
     from bipgait_ros.model.robot import RobotConfigError, load_robot
     from bipgait_ros.service.settings import packaged_robot_file
@@ -421,12 +425,17 @@ def run_seeds(args: argparse.Namespace) -> int:
     except (ValueError, OSError, RobotConfigError) as exc:
         print(f"bipgait seeds: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    if start_from is not None and (start_from.model_sha256, start_from.options_sha256) != (
-            robot.source_sha256, options_sha256(options)):
-        print(f"bipgait seeds: {args.from_table} was made for another robot file or other options",
-              file=sys.stderr)
+    if start_from is not None and start_from.options_sha256 != options_sha256(options):
+        print(f"bipgait seeds: {args.from_table} was made for other options", file=sys.stderr)
         return EXIT_USAGE
     solver = GaitSolver(robot, options)
+    if start_from is not None:
+        start_from.another_robot = start_from.model_sha256 != robot.source_sha256
+    else:
+        packaged, note = find_seed_table(robot.source_sha256, options, solver.nlp)
+        if packaged is not None and packaged.another_robot:
+            print(f"bipgait seeds: starting every speed from the {note}", file=sys.stderr)
+            start_from = packaged
     try:
         table, failures = build_seed_table(solver, speeds, args.start_speed,
                                            log=lambda m: print(m, file=sys.stderr), polish=not args.no_polish,

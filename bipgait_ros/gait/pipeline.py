@@ -86,8 +86,9 @@ def _first_try(start: GaitSolution, speed: float) -> Attempt:
     optimum at the speed itself (a table speed): pushes of 1e-9 on the whole NLP give that
     optimum back as it is (0-2 iterations), so the cycle's boundary states are the ones the
     packaged steps were solved between (to 1e-9; pushes of 1e-6, or screening, moved them
-    beyond that and no packaged step was served)."""
-    if abs(start.speed - speed) < 1e-9:
+    beyond that and no packaged step was served). Another robot file's optimum
+    (``seeds.find_seed_table``) is no optimum here, whatever its speed."""
+    if abs(start.speed - speed) < 1e-9 and "seed_robot_sha256" not in start.notes:
         return Attempt(start, WARM_PRIMAL_DUAL, WARM_BUDGET)
     return Attempt(start, WARM_SETTINGS, WARM_BUDGET, screened=True)
 

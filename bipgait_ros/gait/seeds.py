@@ -5,9 +5,14 @@ moved to the requested speed as any warm start, with its IPOPT multipliers) inst
 the cold guess of ``guess.py``; the solve and the 1 kHz verification stay the judge,
 the table only saves iterations. A table belongs to one robot file and one set of
 options: its file name and contents carry the robot file's sha256 and the options'
-hash (:func:`options_sha256`, as the service cache's keys), and a table of another
-robot file or other options is ignored, with a note saying so. Regenerate the packaged
-table after changing ``config/bip.yaml`` or the default options with one command::
+hash (:func:`options_sha256`, as the service cache's keys). A table of other options
+is ignored, with a note saying so. Where no table was made for this robot file, one made
+for another robot file with these options still gives the first gaits their starts (its
+optima are another robot's: moved to this one they are warm starts, never kept as its
+optima; a trunk 9 % heavier took 20 / 12 iterations from the BIP's table at 0.4 / 1.3 m/s
+against 183 / 311 cold, to the same optimum, docs/SOLVER.md). Regenerate the packaged
+table after changing ``config/bip.yaml`` or the default options with one command (it
+starts from the table it replaces)::
 
     bipgait seeds --out bipgait_ros/data/seeds
 """
@@ -67,6 +72,9 @@ class SeedTable:
     """Per interval between neighbouring speeds, which of its two optima starts a solve
     inside it (0 the slower, 1 the faster; :func:`interval_picks`); None (a table made
     before 2026-12-18): the side the generating sweep came from."""
+    another_robot: bool = False
+    """Made for another robot file than the one it serves (:func:`find_seed_table`): its
+    entries are starts for solves, not optima of this robot (not saved with the table)."""
 
     def covers(self, speed: float) -> bool:
         return bool(self.speeds[0] - 1e-9 <= speed <= self.speeds[-1] + 1e-9)
@@ -103,9 +111,12 @@ class SeedTable:
         return [first] + [self.entry(options, k) for k in others]
 
     def entry(self, options: GaitOptions, k: int) -> GaitSolution:
+        name = "seed table of another robot file" if self.another_robot else "seed table"
         seed = GaitSolution(float(self.speeds[k]), self.z[k], SolverReport("seed table", "stored", True, 0, 0.0, 0.0),
-                            options, "seed table", lam_x=self.lam_x[k], lam_g=self.lam_g[k])
-        seed.notes["seed_table"] = f"seed table ({self.speeds[k]:.2f} m/s)"
+                            options, name, lam_x=self.lam_x[k], lam_g=self.lam_g[k])
+        seed.notes["seed_table"] = f"{name} ({self.speeds[k]:.2f} m/s)"
+        if self.another_robot:
+            seed.notes["seed_robot_sha256"] = self.model_sha256
         return seed
 
     def save(self, path: Path) -> Path:
@@ -147,14 +158,27 @@ class SeedTable:
 def find_seed_table(model_sha256: str, options: GaitOptions, nlp: GaitNLP,
                     directory: Path | None = None) -> tuple[SeedTable | None, str]:
     """The table of this robot file and these options in ``directory`` (default: the
-    packaged one), or None; the note says which table is used or why none is.
+    packaged one); else one made there for another robot file with these options, marked
+    ``another_robot`` (a changed robot file's first gaits start from the robot it was
+    changed from); else None. The note says which table is used or why none is.
     """
     directory = Path(directory) if directory is not None else packaged_seed_dir()
     path = directory / table_file_name(model_sha256, options)
     if not path.is_file():
-        others = sorted(p.name for p in directory.glob("seeds_*.npz")) if directory.is_dir() else []
+        others = sorted(directory.glob("seeds_*.npz")) if directory.is_dir() else []
+        for other in others:
+            try:
+                table = SeedTable.load(other)
+            except SeedTableError:
+                continue
+            if table.options_sha256 == options_sha256(options) and _fits(table, nlp):
+                table.another_robot = True
+                return table, (f"seed table {other.name} of another robot file with these options "
+                               f"({len(table.speeds)} speeds {table.speeds[0]:.2f}-{table.speeds[-1]:.2f} m/s; "
+                               "its optima start this robot's solves; `bipgait seeds --out DIR` makes "
+                               "this robot file's own)")
         return None, (f"no seed table for this robot file and these options in {directory}"
-                      + (f" (ignored {', '.join(others)}: made for another robot file or other options;"
+                      + (f" (ignored {', '.join(p.name for p in others)}: made for other options;"
                          " regenerate with `bipgait seeds --out DIR`)" if others else "")
                       + "; first gaits start from the cold guess")
     try:
@@ -163,10 +187,14 @@ def find_seed_table(model_sha256: str, options: GaitOptions, nlp: GaitNLP,
         return None, f"seed table ignored: {exc}; first gaits start from the cold guess"
     if (table.model_sha256, table.options_sha256) != (model_sha256, options_sha256(options)):
         return None, f"seed table {path.name} ignored: made for another robot file or other options"
-    if table.z.shape[1] != nlp.n_z or table.lam_g.shape[1] != len(nlp.lbg):
+    if not _fits(table, nlp):
         return None, f"seed table {path.name} ignored: its unknowns do not fit this NLP"
     return table, (f"seed table {path.name}: {len(table.speeds)} speeds "
                    f"{table.speeds[0]:.2f}-{table.speeds[-1]:.2f} m/s")
+
+
+def _fits(table: SeedTable, nlp: GaitNLP) -> bool:
+    return table.z.shape[1] == nlp.n_z and table.lam_g.shape[1] == len(nlp.lbg)
 
 
 def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8, log=print,
@@ -176,7 +204,8 @@ def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8, log=
     table's optima at its speeds, verified again on the 1 kHz grid but not re-solved, so
     that the packaged steps still match those cycles' boundary states to 1e-9, and solve
     the other speeds from it as a first gait is solved: its warm starts, then the cold
-    guess); the verified optima make the table.
+    guess; a table of another robot file keeps none and starts every speed so); the
+    verified optima make the table.
 
     With ``polish`` the speeds of ``cold_speeds`` (default: all) are also solved cold and
     every speed warm from its neighbours' entries, and the lowest verified J is kept
@@ -195,9 +224,9 @@ def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8, log=
         failures = {e.speed: f"{e.speed:.3f} m/s: {e.failure}" for e in atlas.entries if e.result is None}
     else:
         for v in speeds:
-            at = np.flatnonzero(np.abs(start_from.speeds - v) < 1e-9)
+            at = [] if start_from.another_robot else np.flatnonzero(np.abs(start_from.speeds - v) < 1e-9)
             try:
-                best[v] = (verified_result(solver.nlp, start_from.entry(solver.options, int(at[0]))) if at.size
+                best[v] = (verified_result(solver.nlp, start_from.entry(solver.options, int(at[0]))) if len(at)
                            else solve_and_verify(solver, v, seeds=start_from))
             except (GaitFailure, ValueError) as exc:
                 failures[v] = f"{v:.3f} m/s: {exc}"

@@ -8,11 +8,13 @@ import sys
 
 import numpy as np
 import pytest
+import yaml
 
 from bipgait_ros.gait.atlas import parse_speeds
 from bipgait_ros.gait.nlp import GaitOptions
-from bipgait_ros.gait.pipeline import solve_and_verify
+from bipgait_ros.gait.pipeline import WARM_SETTINGS, solve_and_verify, warm_attempts
 from bipgait_ros.gait.seeds import SEED_SPEEDS, SeedTable, build_seed_table, find_seed_table, table_file_name
+from bipgait_ros.gait.solve import GaitSolver
 from bipgait_ros.model.robot import load_robot
 from bipgait_ros.service.settings import packaged_robot_file
 
@@ -63,14 +65,42 @@ def test_between_table_speeds_a_neighbour_starts_a_warm_solve(solver, table):
     assert j_lo < result.cycle.figures["J"] < j_hi  # J grows with speed here (the atlas)
 
 
-def test_table_is_ignored_for_a_changed_robot_file_or_other_options(solver, changed_robot):
+def test_a_changed_robot_file_starts_from_the_table_it_was_changed_from_other_options_from_none(
+        solver, changed_robot):
     robot = load_robot(changed_robot)
     assert robot.source_sha256 != solver.robot.source_sha256
     table, note = find_seed_table(robot.source_sha256, solver.options, solver.nlp)
-    assert table is None
-    assert "ignored" in note and "another robot file or other options" in note and "cold guess" in note
+    assert table is not None and table.another_robot and table.model_sha256 == solver.robot.source_sha256
+    assert "of another robot file with these options" in note and "bipgait seeds" in note
+    seed = table.warm_start(solver.options, 0.4)
+    assert seed.initial_guess == "seed table of another robot file"
+    assert seed.notes["seed_table"] == "seed table of another robot file (0.40 m/s)"
+    # not this robot's optimum at its own speed: screened from it, as from a neighbour
+    attempts = warm_attempts(None, [seed], 0.4)
+    assert attempts[0].screened and attempts[0].settings is WARM_SETTINGS
     table, note = find_seed_table(solver.robot.source_sha256, GaitOptions(knots_ss=10), solver.nlp)
-    assert table is None and "ignored" in note
+    assert table is None and "ignored" in note and "made for other options" in note
+
+
+def test_a_changed_robot_first_gait_is_its_own_optimum_from_the_packaged_robots_table(solver, table, tmp_path):
+    """The ankle torque limit lowered to 150 N m, under the 158 N m the packaged robot's
+    0.4 m/s optimum uses: that optimum is infeasible here; the first attempt from it ends
+    in a verified optimum of the changed robot, dearer than the packaged robot's (a
+    smaller feasible set). 10 iterations on 2026-12-18; the cold guess takes ~180
+    (docs/SOLVER.md)."""
+    data = yaml.safe_load(packaged_robot_file().read_text())
+    data["limits"]["torque"]["ankle"] = 150.0
+    path = tmp_path / "weaker_ankles.yaml"
+    path.write_text(yaml.safe_dump(data))
+    changed = GaitSolver(load_robot(path), solver.options)
+    seeds, _ = find_seed_table(changed.robot.source_sha256, changed.options, changed.nlp)
+    assert seeds.another_robot
+    result = solve_and_verify(changed, 0.4, seeds=seeds)
+    assert result.cycle.verification["passed"]
+    assert result.solution.initial_guess.startswith("seed table of another robot file")
+    assert "warm_start_failed" not in result.solution.notes and result.solution.report.iterations < 40
+    assert np.abs(result.cycle.u[:, [2, 5]]).max() <= 150.0 + 1e-6  # u6, u9: the ankles (MODEL.md)
+    assert result.cycle.figures["J"] > table.J[np.searchsorted(table.speeds, 0.4)]
 
 
 def test_a_table_made_from_another_keeps_its_optima_and_solves_the_new_speeds(solver, table):
@@ -108,22 +138,21 @@ def test_a_damaged_table_is_ignored_with_its_reason(solver, table, tmp_path):
 
 
 def test_seeds_command_regenerates_a_table_for_a_changed_robot(solver, changed_robot, tmp_path):
-    """`bipgait seeds` for the changed file: its own table, which the next solve uses.
-    At 0.4-0.45 m/s: its chain starts cold, and a cold start at 1.3 m/s took over 10
-    minutes with the gait-quality defaults (conftest.py)."""
+    """`bipgait seeds` for the changed file: its own table, which the next solve uses,
+    every speed started from the packaged table (the robot file it was changed from)."""
     proc = subprocess.run([sys.executable, "-m", "bipgait_ros.cli", "seeds", "--robot", str(changed_robot),
                            "--speeds", "0.4,0.45", "--start-speed", "0.4", "--no-polish", "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr
+    assert "starting every speed from the seed table" in proc.stderr
     robot = load_robot(changed_robot)
     table, note = find_seed_table(robot.source_sha256, solver.options, solver.nlp, tmp_path)
-    assert table is not None, note
+    assert table is not None and not table.another_robot, note
     assert np.allclose(table.speeds, [0.4, 0.45])
-    # the same robot (only a comment differs): this unpolished table's 0.4 m/s entry is a
-    # cold solve's, the packaged one the best of a sweep and a cold solve (seeds.py)
+    # the same robot (only a comment differs): solved again from the packaged optima, the same optima
     packaged, _ = find_seed_table(solver.robot.source_sha256, solver.options, solver.nlp)
-    packaged_j = packaged.J[np.searchsorted(packaged.speeds, 0.4)]
-    assert table.J[0] == pytest.approx(packaged_j, rel=0.05)
+    assert table.J == pytest.approx(packaged.J[np.searchsorted(packaged.speeds, [0.4, 0.45])], rel=1e-6)
+    assert not np.array_equal(table.z[0], packaged.z[np.searchsorted(packaged.speeds, 0.4)])  # solved, not copied
     # `bipgait solve` reports which table it starts from
     out = tmp_path / "v0.4"
     proc = subprocess.run([sys.executable, "-m", "bipgait_ros.cli", "solve", "--speed", "0.4", "--robot",
