@@ -16,7 +16,13 @@ Modes:
               neighbour on the generating sweep's side);
   transition  the transition step from the gait 0.1 m/s away to this speed's (both cycles
               from the seed table by IPOPT, untimed), from the bounded step's own guess
-              (steps.py), by the solver named (SLSQP: IPOPT's).
+              (steps.py), by the solver named (SLSQP: IPOPT's);
+  first       a first gait as the node and `bipgait solve` find it: the whole chain of
+              pipeline.solve_and_verify (the seed table's starts with their budgets, then
+              the cold guess); iterations and solve time summed over its attempts.
+--vary FIELD=VALUE (the sweep's dotted paths, e.g. links.trunk.mass=72) changes the robot
+file: a robot file changed by its users, which has no seed table of its own (the "first"
+and "seed" modes then start from the packaged robot's table, seeds.find_seed_table).
 0.1 m/s away is the faster neighbour below 0.8 m/s (0.5 -> 0.4) and the slower above
 (1.2 -> 1.3). A run that exceeds --timeout is recorded as not finished within it.
 With --screening off,on the warm and seed modes run twice, on the whole NLP and with
@@ -28,6 +34,7 @@ solves and transitions are never screened.
     .venv/bin/python benchmarks/bench_solver.py --solvers ipopt,condensed --modes warm,transition --screening off,on
     .venv/bin/python benchmarks/bench_solver.py --solvers ipopt --speeds 0.4,0.45,1.25,1.3 --modes warm,seed \
         --screening off,on --out benchmarks/results/solver_screening.json
+    .venv/bin/python benchmarks/bench_solver.py --solvers ipopt --modes cold,first --vary links.trunk.mass=72
 """
 from __future__ import annotations
 
@@ -41,7 +48,7 @@ import subprocess
 import sys
 import time
 
-MODES = ("cold", "warm", "seed", "transition")
+MODES = ("cold", "warm", "seed", "transition", "first")
 
 
 def neighbour(speed: float) -> float:
@@ -49,7 +56,7 @@ def neighbour(speed: float) -> float:
     return round(speed + 0.1 if speed < 0.8 else speed - 0.1, 6)
 
 
-def one_run(solver_name: str, speed: float, mode: str, screened: bool) -> dict:
+def one_run(solver_name: str, speed: float, mode: str, screened: bool, vary: list[str]) -> dict:
     from bipgait_ros.gait.nlp import GaitOptions
     from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify
     from bipgait_ros.gait.seeds import find_seed_table
@@ -57,8 +64,10 @@ def one_run(solver_name: str, speed: float, mode: str, screened: bool) -> dict:
     from bipgait_ros.gait.solve import SCREENING, CondensedSolver, GaitSolver
     from bipgait_ros.model.robot import load_robot
     from bipgait_ros.service.settings import packaged_robot_file
+    from bipgait_ros.studies.variants import make_variants
 
-    robot = load_robot(packaged_robot_file())
+    robot = (make_variants(packaged_robot_file().read_text(), vary)[1][0].robot if vary
+             else load_robot(packaged_robot_file()))
     started = time.perf_counter()
     solver = {"ipopt": GaitSolver, "slsqp": SlsqpSolver, "condensed": CondensedSolver}[solver_name](robot, GaitOptions())
     setup = time.perf_counter() - started
@@ -66,7 +75,7 @@ def one_run(solver_name: str, speed: float, mode: str, screened: bool) -> dict:
     # the untimed starts (the neighbour, the cycles a transition joins) are IPOPT's for every solver
     ipopt = solver if type(solver) is GaitSolver else GaitSolver(robot, GaitOptions())
     seeds = None
-    if mode in ("seed", "warm", "transition"):
+    if mode in ("seed", "warm", "transition", "first"):
         seeds, note = find_seed_table(robot.source_sha256, ipopt.options, ipopt.nlp)
         if seeds is None:
             return {"setup_s": setup, "failure": note}
@@ -87,6 +96,18 @@ def one_run(solver_name: str, speed: float, mode: str, screened: bool) -> dict:
                 return {"setup_s": setup, "failure": str(exc)}
             rep, verified, j = exc.solution.report, False, None
         return _row(setup, rep, verified, j, time.perf_counter() - started)
+    if mode == "first":
+        started = time.perf_counter()
+        try:
+            result = solve_and_verify(solver, speed, seeds=seeds)
+            rep, verified, j = result.solution.report, True, result.cycle.figures["J"]
+            attempts = result.solution.notes["attempts"]
+        except GaitFailure as exc:
+            return {"setup_s": setup, "failure": str(exc)}
+        row = _row(setup, rep, verified, j, time.perf_counter() - started)
+        row.update(solve_s=sum(a["solve_s"] for a in attempts), iterations=sum(a["iterations"] for a in attempts),
+                   evaluation_s=None, attempts=[(a["start"], a["outcome"], a["iterations"]) for a in attempts])
+        return row
     warm = solve_and_verify(ipopt, neighbour(speed), seeds=seeds, screening=screening).solution \
         if mode == "warm" else None
     started = time.perf_counter()
@@ -124,11 +145,13 @@ def main() -> int:
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per run (default 1800)")
     ap.add_argument("--screening", default="off", help="off, on or off,on: warm and seed modes with and "
                     "without constraint screening")
+    ap.add_argument("--vary", action="append", default=[], metavar="FIELD=VALUE",
+                    help="change the robot file's field (dotted path) to VALUE; repeatable")
     ap.add_argument("--out", help="write the results as JSON here")
     ap.add_argument("--one", nargs=4, metavar=("SOLVER", "SPEED", "MODE", "SCREENED"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
-        print(json.dumps(one_run(args.one[0], float(args.one[1]), args.one[2], args.one[3] == "on")))
+        print(json.dumps(one_run(args.one[0], float(args.one[1]), args.one[2], args.one[3] == "on", args.vary)))
         return 0
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
     load_start = os.getloadavg()[0]
@@ -141,7 +164,7 @@ def main() -> int:
                 for _ in range(args.repeats):
                     try:
                         proc = subprocess.run([sys.executable, __file__, "--one", solver_name, str(speed), mode,
-                                               screening],
+                                               screening, *(f"--vary={v}" for v in args.vary)],
                                               capture_output=True, text=True, env=env, timeout=args.timeout)
                     except subprocess.TimeoutExpired:
                         runs.append({"failure": f"not finished within {args.timeout:.0f} s"})
@@ -149,7 +172,8 @@ def main() -> int:
                     runs.append(json.loads(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0
                                 else {"failure": proc.stderr[-500:]})
                 ok = [r for r in runs if "solve_s" in r]
-                row = {"solver": solver_name, "speed": speed, "mode": mode, "screening": screening, "runs": runs}
+                row = {"solver": solver_name, "speed": speed, "mode": mode, "screening": screening,
+                       "vary": args.vary, "runs": runs}
                 if ok:
                     row.update({k: statistics.median(r[k] for r in ok)
                                 for k in ("setup_s", "solve_s", "total_s", "iterations")})
@@ -163,7 +187,7 @@ def main() -> int:
                 results.append(row)
                 per_it = (f"  eval {row['evaluation_ms_per_iteration']:5.1f} + rest "
                           f"{row['rest_ms_per_iteration']:5.1f} ms/it" if "evaluation_ms_per_iteration" in row else "")
-                nlp = "screened" if screening == "on" else "whole"
+                nlp = "chain" if mode == "first" else "screened" if screening == "on" else "whole"
                 print(f"{solver_name:6s} {speed:4.2f} m/s {mode:10s} {nlp:8s}: "
                       + (f"setup {row['setup_s']:6.2f} s  solve {row['solve_s']:7.3f} s "
                          f"(with verification {row['total_s']:6.3f})  "
@@ -171,7 +195,7 @@ def main() -> int:
                          f"  J {row['J']}" if ok else "no run succeeded: "
                          + str(runs[0].get("failure", ""))[-300:]), flush=True)
     meta = {"date": datetime.date.today().isoformat(), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
-            "python": platform.python_version(), "repeats": args.repeats,
+            "python": platform.python_version(), "repeats": args.repeats, "vary": args.vary,
             "load_average_1min": {"start": load_start, "end": os.getloadavg()[0]}}
     if args.out:
         os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)

@@ -28,6 +28,11 @@ at load 6, for iterations turned pathologically dear."""
 WARM_LAST_BUDGET = Budget(seconds=60.0)
 """The last warm attempt before the cold guess: its iterations (WARM_MAX_ITER) or a
 minute, whichever comes first (a pathological warm start went on for 300 s and more)."""
+WARM_OTHER_ROBOT_BUDGET = Budget(seconds=20.0)
+"""That last attempt where it starts from another robot file's optimum (seeds.find_seed_table):
+from the BIP's table its verified runs took 6-8 s (legs 5 % longer at 0.4 m/s, ankle torques
+limited to 150 N m at 1.3 m/s), a failed one 60 s for 85 iterations (the longer legs at
+1.3 m/s) before the cold guess's 30 s; docs/SOLVER.md, "A changed robot file"."""
 
 INFEASIBLE_STATUSES = ("Infeasible_Problem_Detected", "Restoration_Failed",
                        "Converged_To_Local_Infeasibility")
@@ -69,7 +74,7 @@ def warm_attempts(warm_start: GaitSolution | None, seeded: list[GaitSolution], s
     neighbour (``seeded[1:]``), each with WARM_SETTINGS, screened (:func:`_first_try`) and
     stopped at WARM_BUDGET; then the first of them once more with WARM_SETTINGS_ALT on the
     whole NLP (another path of iterates from the same start) and WARM_LAST_BUDGET, as a
-    cold solve can take minutes.
+    cold solve can take minutes (WARM_OTHER_ROBOT_BUDGET from another robot file's optimum).
 
     The table comes first even when the neighbour is nearer: from neighbours 0.02 m/s
     below a speed the warm start took 39-115 iterations or did not finish where the
@@ -77,8 +82,8 @@ def warm_attempts(warm_start: GaitSolution | None, seeded: list[GaitSolution], s
     optima = seeded[:1] + ([warm_start] if warm_start is not None else []) + seeded[1:]
     if not optima:
         return []
-    return ([_first_try(s, speed) for s in optima]
-            + [Attempt(optima[0], WARM_SETTINGS_ALT, WARM_LAST_BUDGET)])
+    last = WARM_OTHER_ROBOT_BUDGET if "seed_robot_sha256" in optima[0].notes else WARM_LAST_BUDGET
+    return [_first_try(s, speed) for s in optima] + [Attempt(optima[0], WARM_SETTINGS_ALT, last)]
 
 
 def _first_try(start: GaitSolution, speed: float) -> Attempt:

@@ -12,7 +12,7 @@ import yaml
 
 from bipgait_ros.gait.atlas import parse_speeds
 from bipgait_ros.gait.nlp import GaitOptions
-from bipgait_ros.gait.pipeline import WARM_SETTINGS, solve_and_verify, warm_attempts
+from bipgait_ros.gait.pipeline import WARM_OTHER_ROBOT_BUDGET, WARM_SETTINGS, solve_and_verify, warm_attempts
 from bipgait_ros.gait.seeds import SEED_SPEEDS, SeedTable, build_seed_table, find_seed_table, table_file_name
 from bipgait_ros.gait.solve import GaitSolver
 from bipgait_ros.model.robot import load_robot
@@ -78,6 +78,7 @@ def test_a_changed_robot_file_starts_from_the_table_it_was_changed_from_other_op
     # not this robot's optimum at its own speed: screened from it, as from a neighbour
     attempts = warm_attempts(None, [seed], 0.4)
     assert attempts[0].screened and attempts[0].settings is WARM_SETTINGS
+    assert attempts[-1].budget is WARM_OTHER_ROBOT_BUDGET  # bounded tighter than from its own table
     table, note = find_seed_table(solver.robot.source_sha256, GaitOptions(knots_ss=10), solver.nlp)
     assert table is None and "ignored" in note and "made for other options" in note
 
