@@ -34,7 +34,7 @@ import math
 import threading
 import time
 from concurrent.futures import Future
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Protocol
 
 from bipgait_ros.gait.steps import Step
@@ -121,6 +121,23 @@ def _done(response: SpeedResponse) -> Future:
     f: Future = Future()
     f.set_result(response)
     return f
+
+
+def _said_rounded(answer: Future, asked: float, speed: float) -> Future:
+    """``answer`` whose reason begins by saying that the command ``asked`` is walked as
+    ``speed``, the nearest speed of the walk's grid (its cycles and stored steps)."""
+    out: Future = Future()
+
+    def relay(f: Future) -> None:
+        if f.exception() is not None:
+            out.set_exception(f.exception())
+            return
+        r = f.result()
+        out.set_result(replace(r, reason=f"{asked:g} m/s is walked as {speed:.2f} m/s (the nearest speed of "
+                                         f"the walk's grid); {r.reason}"))
+
+    answer.add_done_callback(relay)
+    return out
 
 
 @dataclass
@@ -270,8 +287,12 @@ class WalkEngine:
             speed = self.source.check_speed(request.speed)
         except ValueError as exc:
             return self._refuse(f"refused: {exc}")
+        answer = self._command(speed, request.time)
+        return answer if speed == request.speed else _said_rounded(answer, request.speed, speed)
+
+    def _command(self, speed: float, at: float) -> Future:
         with self._lock:
-            self.time = max(self.time, float(request.time))
+            self.time = max(self.time, float(at))
             if speed == 0.0 and self.speed == 0.0 and self._pending is None:
                 response = SpeedResponse(True, "at rest already" if self.walk.steps else "idle: nothing to stop",
                                          0.0, planned=self.planned())

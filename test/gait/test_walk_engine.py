@@ -103,6 +103,23 @@ def test_a_change_starts_at_the_first_boundary_after_its_route_is_ready(steps):
     assert engine.current_speed(boundary + 0.01) == pytest.approx(transition.speed)
 
 
+def test_a_speed_off_the_grid_is_walked_at_the_nearest_grid_speed_and_the_answer_says_so(steps):
+    cycle_a, cycle_b, transition = steps
+    engine, source, events = walking(steps)
+    answer = engine.command(SpeedRequest(0.53, 0.1))
+    assert source.asked[0][:2] == (0.4, 0.5)  # 0.53 m/s asked as the grid's 0.5
+    source.asked[0][2].set_result(Route(0.4, 0.5, (transition,), cycle_b))
+    engine.advance(engine.duration - HORIZON + 1e-3)
+    response = answer.result(timeout=0)
+    assert response.accepted and response.speed == 0.5
+    assert response.reason.startswith("0.53 m/s is walked as 0.50 m/s (the nearest speed of the walk's grid); 0.50 m/s")
+    # a command on the grid says nothing of it; one already walked answers at once
+    again = engine.command(SpeedRequest(0.5)).result(timeout=0)
+    assert again.accepted and again.reason == "walking at 0.50 m/s already"
+    near = engine.command(SpeedRequest(0.48)).result(timeout=0)
+    assert near.reason == "0.48 m/s is walked as 0.50 m/s (the nearest speed of the walk's grid); walking at 0.50 m/s already"
+
+
 def test_a_failed_route_keeps_the_current_gait_and_says_why(steps):
     engine, source, events = walking(steps)
     answer = engine.command(SpeedRequest(0.5))
