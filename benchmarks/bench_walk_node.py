@@ -13,6 +13,7 @@ transition itself read from the packaged steps with the default options, solved 
 transition prewarmed at start-up (``walk_prewarm_speeds``) gives.
 
     .venv/bin/python benchmarks/bench_walk_node.py --repeats 6 --json benchmarks/results/walk_node.json
+    .venv/bin/python benchmarks/bench_walk_node.py --vary links.trunk.mass=72   # a changed robot file
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ import argparse
 import os
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -34,16 +36,28 @@ def main() -> int:
     ap.add_argument("--to", dest="v_to", type=float, default=0.5)
     ap.add_argument("--repeats", type=int, default=6)
     ap.add_argument("--formulation", default="quality")
+    ap.add_argument("--vary", action="append", default=[], metavar="FIELD=VALUE",
+                    help="serve a changed robot file: the packaged one with this field (dotted path, as "
+                    "`bipgait sweep --vary`) set to VALUE; repeatable. It has no packaged steps or seed table "
+                    "of its own: its cycles start from the packaged robot's table, its steps are solved")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
 
     from bipgait_interfaces.srv import GetGait, SetSpeed
 
-    with walk_bench_node("bench_walk_node_", time.monotonic,
-                         ["-p", f"formulation:={args.formulation}"]) as (node, received, lock, _):
+    extra = ["-p", f"formulation:={args.formulation}"]
+    if args.vary:
+        from bipgait_ros.resources import packaged_robot_file
+        from bipgait_ros.studies.variants import make_variants
+
+        robot_file = Path(tempfile.mkdtemp(prefix="bench_walk_node_robot_")) / "robot.yaml"
+        robot_file.write_text(make_variants(packaged_robot_file().read_text(), args.vary)[1][0].robot_text)
+        extra += ["-p", f"robot_file:={robot_file}"]
+    with walk_bench_node("bench_walk_node_", time.monotonic, extra) as (node, received, lock, _):
         runs, load = measure(args, node, received, lock, GetGait, SetSpeed)
     cached = [r["first_sample_s"] for r in runs[1:] if r["accepted"]]
-    report({"from": args.v_from, "to": args.v_to, "formulation": args.formulation, "runs": runs,
+    report({"from": args.v_from, "to": args.v_to, "formulation": args.formulation, "vary": args.vary,
+            "runs": runs,
             "uncached_first_sample_s": runs[0].get("first_sample_s"),
             "cached_first_sample_median_s": statistics.median(cached) if cached else None},
            args.json, load, hide=("runs",))

@@ -408,7 +408,7 @@ class GaitStreamer:
             self.on_walk_end(stream.gait, stream.time(last),
                              stream.stamp_ns(last) - int(round(stream.time(last) * 1e9)))
         except Exception as exc:  # noqa: BLE001 - a recording must not stop the stream
-            self.node.get_logger().error(f"recording the walk failed: {exc!r}")
+            self.node.get_logger().error(f"ending the walk (its bag, its last walk state) failed: {exc!r}")
 
     def _tick(self, stream: _Stream, monotonic, sleep) -> None:
         """Publish sample ``stream.k`` at its deadline (or skip it if long overdue)."""

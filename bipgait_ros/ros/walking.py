@@ -212,6 +212,8 @@ class WalkInterface:
 
     def publish_state(self, event: str = "", row: int | None = None, t: float | None = None,
                       stamp_ns: int | None = None) -> None:
+        if not self.node.context.ok():
+            return  # shut down (SIGINT): the walk ending with the node has no one to tell
         engine = self.engine
         streaming = self.streamer.current is not None  # a walk, or the looped gait it continues
         # a change of plan with nothing streamed: at rest, whatever the walk about to start

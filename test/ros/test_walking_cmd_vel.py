@@ -4,7 +4,8 @@ to 0.8, 1.3, 0.4 and 0 m/s produces one continuous stream, and its bag equals it
 A node of its own on the default options (the name and client of test_walking_node.py,
 which has stopped its node by then). Every step is a packaged one (the transitions between
 neighbouring atlas speeds, chained; the stop from 0.4 m/s), the cycles come from the seed
-table: nothing is solved (checked in its log).
+table: nothing is solved (checked in its log). Last, a walk from rest stopped by SIGINT
+while it walks: a clean exit, its bag written.
 """
 from __future__ import annotations
 
@@ -47,7 +48,7 @@ def commanded(request, ros_env, test_tmp_dir, ros_node):
         time.sleep(0.5)
         with client.lock:
             out = {"js": [m for _, m in client.js], "odom": [m for _, m in client.odom],
-                   "states": [m for _, m in client.states], "bags": bags, "proc": proc}
+                   "states": [m for _, m in client.states], "bags": bags, "proc": proc, "client": client}
         yield out
     finally:
         if client is not None:
@@ -94,3 +95,18 @@ def test_the_walk_bag_equals_the_stream(commanded):
     bags = sorted(commanded["bags"].glob("walk_*"))
     assert len(bags) == 1
     assert_bags_hold_the_stream(bags, commanded["js"])
+
+
+def test_stopped_while_walking_the_node_exits_cleanly_and_records_the_walk(commanded):
+    """After the scenario (its tests above have read what they check): a new walk from
+    rest, and SIGINT while it walks. The node exits 0 within 10 s, the interrupted walk's
+    bag is written, and nothing is logged as an error on the way out (the walk state
+    published once the context was shut down used to be)."""
+    client, proc, bags = commanded["client"], commanded["proc"], commanded["bags"]
+    r = client.set_speed(0.4)
+    assert r.accepted, r.reason
+    wait_for(lambda: (m := client.last_state()) is not None and m.step_kind == "cycle", 60.0, "a 0.4 m/s cycle")
+    assert proc.stop() == 0 and not proc.killed, "the node did not exit 0 on SIGINT within 10 s"
+    assert len(list(bags.glob("walk_*"))) == 2
+    errors = [line for line in proc.output().splitlines() if "[ERROR]" in line]
+    assert errors == [], errors
