@@ -37,6 +37,7 @@ bipgait:
     solver_workers: 1       # solver processes; each builds its solver once (3-4 s) and keeps it
     # prewarm_speeds: [0.4, 0.8]   # m/s solved in the background at start-up (omit for none)
     # Walking (~/set_speed, ~/cmd_vel; docs/WALKING.md), read-only:
+    walk_worker_at_start: true  # the walk worker starts with the node (false: with the first speed command)
     # walk_prewarm_speeds: [0.4]   # m/s: transitions to the 0.1 m/s neighbours solved at start-up
     walk_max_speed_change: 0.2  # m/s, largest change one transition step is asked to make
     walk_solve_timeout_s: 600.0 # s, a speed command whose steps are not solved by then is dropped

@@ -160,8 +160,10 @@ class NodeProcess:
 
 
 def start_node(env: dict[str, str], log_dir: Path, name: str = "bipgait",
-               extra_args: list[str] | None = None) -> NodeProcess:
-    """Start ``.venv/bin/bipgait_node`` with the packaged params file in its own process."""
+               extra_args: list[str] | None = None, walk_worker: bool = False) -> NodeProcess:
+    """Start ``.venv/bin/bipgait_node`` with the packaged params file in its own process;
+    without ``walk_worker`` its walk worker is not started with it (walk_worker_at_start
+    false: a process and a few seconds of CPU that only the walking tests use)."""
     if not NODE_EXE.exists():
         pytest.fail(f"{NODE_EXE} not found: run scripts/setup.sh first")
     log_path = log_dir / f"node-{name}-{int(time.time() * 1000)}.log"
@@ -169,7 +171,7 @@ def start_node(env: dict[str, str], log_dir: Path, name: str = "bipgait",
            "-p", f"cache_dir:={log_dir / 'cache'}", "-p", f"bag_dir:={log_dir / 'bags'}"]
     if name != "bipgait":
         cmd += ["-r", f"__node:={name}"]
-    cmd += extra_args or []
+    cmd += ["-p", f"walk_worker_at_start:={str(walk_worker).lower()}", *(extra_args or [])]
     with open(log_path, "wb") as log:
         popen = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, stdout=log,
                                  stderr=subprocess.STDOUT, cwd=str(log_dir))

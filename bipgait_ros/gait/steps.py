@@ -238,7 +238,7 @@ class StepSolvers:
 
 # -- initial guesses from the neighbouring cycles ---------------------------------------
 def _cycle_parts(solvers: StepSolvers, result: GaitResult) -> dict:
-    nlp = solvers.cycle.nlp
+    nlp = solvers.nlp(CYCLE_STEP)  # its layout only: building the cycle's IPOPT solver took 1.3 s
     w = result.solution.z[: nlp.n_w]
     return {name: w[sl] for name, sl in nlp.slices.items()} | {"x_m": w[nlp.slices["x_b"]][list(X_M)]}
 

@@ -80,6 +80,8 @@ PARAMETER_HELP = {
     "max_normal_force": "peak total normal ground force, in weights (0 = no bound)",
     "solver_workers": "solver processes (each solves one speed at a time)",
     "prewarm_speeds": "speeds solved in the background at start-up, m/s",
+    "walk_worker_at_start": "start the walk's worker process with the node (false: with the first "
+                            "speed command, which then waits seconds for it)",
     "walk_prewarm_speeds": "speeds whose transitions to the 0.1 m/s neighbours are solved "
                            "(or read from <cache_dir>/steps) at start-up, m/s",
     "walk_max_speed_change": "largest speed change one transition step is asked to make; "

@@ -92,6 +92,8 @@ class WalkInterface:
         self.timer = node.create_timer(1.0, lambda: self.engine.advance(self.engine.time), callback_group=group)
         self.streamer.on_walk_event = self._on_walk_event
         self.streamer.on_walk_end = self._on_walk_end
+        if settings.walk_worker_at_start or settings.walk_prewarm_speeds:
+            self.source.start()
         self._prewarm(settings.walk_prewarm_speeds)
 
     # ----------------------------------------------------------------- commands
@@ -315,8 +317,6 @@ class WalkInterface:
     def _prewarm(self, speeds) -> None:
         """Solve (or read) the transitions from each speed to its neighbours on the grid."""
         r = 0.1
-        if speeds:
-            self.source.start()
         for v in speeds:
             for w in (round(v - r, 6), round(v + r, 6)):
                 try:

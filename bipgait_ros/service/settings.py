@@ -80,9 +80,11 @@ class ServiceSettings:
     bag_periods: int = 1
     max_queued_solves: int = 16
     seed_dir: str = ""  # a `bipgait sweep` output: its gaits of this robot file seed the cache
-    # Walking (docs/WALKING.md): transitions from these speeds to their 0.1 m/s neighbours
-    # are solved (or read from <cache_dir>/steps) at start-up; the largest speed change
-    # one transition step is asked to make; how long a speed command may wait for its steps.
+    # Walking (docs/WALKING.md): the walk's worker (its step NLPs built) started with the
+    # node, not by the first speed command; transitions from these speeds to their 0.1 m/s
+    # neighbours are solved (or read from <cache_dir>/steps) at start-up; the largest speed
+    # change one transition step is asked to make; how long a speed command may wait for its steps.
+    walk_worker_at_start: bool = True
     walk_prewarm_speeds: tuple = ()
     walk_max_speed_change: float = 0.2
     walk_solve_timeout_s: float = 600.0
@@ -90,7 +92,7 @@ class ServiceSettings:
     # Parameters that define the solver, files or worker processes: fixed at start-up
     # (ROS read_only); the others may change while the node runs.
     READ_ONLY = ("robot_file", "cache_dir", "bag_dir", "knots_ds", "knots_ss", "max_iter",
-                 "solver_workers", "prewarm_speeds", "seed_dir", "walk_prewarm_speeds",
+                 "solver_workers", "prewarm_speeds", "seed_dir", "walk_worker_at_start", "walk_prewarm_speeds",
                  "walk_max_speed_change", "walk_solve_timeout_s") + QUALITY_FIELDS
 
     @classmethod

@@ -41,6 +41,7 @@ def _log(message: str) -> None:
 
 def _init_worker(robot_file: str, options, limits: dict, store: str, parent_pid: int) -> None:
     global _planner
+    from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, STOP_STEP
     from bipgait_ros.gait.step_cache import StepStore
     from bipgait_ros.gait.steps import StepSolvers
     from bipgait_ros.model.robot import load_robot
@@ -50,6 +51,10 @@ def _init_worker(robot_file: str, options, limits: dict, store: str, parent_pid:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     _planner = WalkPlanner(StepSolvers(load_robot(robot_file), options), log=_log,
                            store=StepStore(Path(store) if store else None), **limits)
+    # what reading a stored step needs, now rather than in the first speed command's wait
+    for kind in (CYCLE_STEP, BOUNDED_STEP, STOP_STEP):
+        _planner.solvers.nlp(kind)
+    _planner.solvers.rest()
 
 
 def _candidates(planner: WalkPlanner, a: float, b: float) -> list:

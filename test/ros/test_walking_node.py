@@ -150,7 +150,8 @@ def start_walk_node(request, ros_env, test_tmp_dir, label: str, params: list):
     bags = test_tmp_dir / f"{label}_bags"
     shutil.rmtree(bags, ignore_errors=True)
     proc = conftest.start_node(ros_env, test_tmp_dir, NAME, [
-        "-p", f"cache_dir:={test_tmp_dir / f'{label}_cache'}", "-p", f"bag_dir:={bags}", *params])
+        "-p", f"cache_dir:={test_tmp_dir / f'{label}_cache'}", "-p", f"bag_dir:={bags}", *params],
+        walk_worker=True)
     return proc, bags
 
 
