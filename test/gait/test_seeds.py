@@ -13,7 +13,8 @@ import yaml
 from bipgait_ros.gait.atlas import parse_speeds
 from bipgait_ros.gait.nlp import GaitOptions
 from bipgait_ros.gait.pipeline import WARM_OTHER_ROBOT_BUDGET, WARM_SETTINGS, solve_and_verify, warm_attempts
-from bipgait_ros.gait.seeds import SEED_SPEEDS, SeedTable, build_seed_table, find_seed_table, table_file_name
+from bipgait_ros.gait.seeds import (SEED_SPEEDS, SeedTable, build_seed_table, find_seed_table, packaged_seed_dir,
+                                    table_file_name)
 from bipgait_ros.gait.solve import GaitSolver
 from bipgait_ros.model.robot import load_robot
 from bipgait_ros.service.settings import packaged_robot_file
@@ -162,3 +163,12 @@ def test_seeds_command_regenerates_a_table_for_a_changed_robot(solver, changed_r
     assert proc.returncode == 0, proc.stderr
     assert f"warm from the seed table {table_file_name(robot.source_sha256, solver.options)}" in proc.stderr
     assert json.loads((out / "gait.json").read_text())["solver"]["initial_guess"] == "seed table (0.40 m/s)"
+
+
+def test_seeds_command_refuses_a_table_of_other_options(tmp_path):
+    packaged = next(packaged_seed_dir().glob("seeds_*.npz"))
+    proc = subprocess.run([sys.executable, "-m", "bipgait_ros.cli", "seeds", "--from-table", str(packaged),
+                           "--knots-ss", "10", "--speeds", "0.4,0.45", "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert "was made for other options" in proc.stderr and not list(tmp_path.iterdir())
