@@ -7,9 +7,9 @@ node's default options, "quality") streams ``--from`` m/s (GetGait, looped);
 ``~/joint_states`` sample stamped at or after the answer's ``start_stamp``. Repeated
 ``--repeats`` times (each later repetition first walks back to ``--from`` with
 ``~/set_speed``: a GetGait does not replace a walk): the first repetition gets the transition with nothing prewarmed
-(the cycles from the node's GaitService, the walk worker started and its NLP built; the
-transition itself read from the packaged steps with the default options, solved with
-``--formulation paper``); the later ones find it in the worker's cache, which is what a
+(the cycles from the node's GaitService; the walk worker, started with the node since
+``walk_worker_at_start``, reads the transition from the packaged steps with the default
+options and solves it with ``--formulation paper`` or ``--vary``); the later ones find it in the worker's cache, which is what a
 transition prewarmed at start-up (``walk_prewarm_speeds``) gives.
 
     .venv/bin/python benchmarks/bench_walk_node.py --repeats 6 --json benchmarks/results/walk_node.json
