@@ -388,7 +388,7 @@ def add_seeds_parser(subparsers) -> argparse.ArgumentParser:
         "package's table lives in bipgait_ros/data/seeds: regenerate it with `bipgait seeds "
         "--out bipgait_ros/data/seeds` after changing config/bip.yaml or the default options. Where the "
         "package holds a table of another robot file with these options (the robot file before your change), "
-        "every speed starts from its optimum there instead of the sweep's cold start.")
+        "the sweep starts from its optimum at --start-speed instead of the cold guess.")
     add_sweep_arguments(p, SEED_SPEEDS)
     p.add_argument("--no-polish", action="store_true",
                    help="keep the sweep's optima as they are (default: also solve every speed cold and "
@@ -398,8 +398,8 @@ def add_seeds_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--passes", type=int, default=2, help="polish passes of neighbour warm starts (default 2)")
     p.add_argument("--from-table", metavar="FILE", help="instead of a sweep, keep this seed table's optima "
                    "(verified again, not re-solved) and solve the speeds it lacks from it (then polish, unless "
-                   "--no-polish); a table of another robot file with these options keeps none and starts every "
-                   "speed from its optima")
+                   "--no-polish); a table of another robot file with these options keeps none: the sweep "
+                   "starts from it")
     p.set_defaults(handler=run_seeds)
     return p
 
@@ -434,7 +434,7 @@ def run_seeds(args: argparse.Namespace) -> int:
     else:
         packaged, note = find_seed_table(robot.source_sha256, options, solver.nlp)
         if packaged is not None and packaged.another_robot:
-            print(f"bipgait seeds: starting every speed from the {note}", file=sys.stderr)
+            print(f"bipgait seeds: the sweep starts at {args.start_speed:g} m/s from the {note}", file=sys.stderr)
             start_from = packaged
     try:
         table, failures = build_seed_table(solver, speeds, args.start_speed,

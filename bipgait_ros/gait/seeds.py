@@ -204,8 +204,8 @@ def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8, log=
     table's optima at its speeds, verified again on the 1 kHz grid but not re-solved, so
     that the packaged steps still match those cycles' boundary states to 1e-9, and solve
     the other speeds from it as a first gait is solved: its warm starts, then the cold
-    guess; a table of another robot file keeps none and starts every speed so); the
-    verified optima make the table.
+    guess; a table of another robot file keeps none: the sweep then starts from it at
+    ``start_speed`` instead of the cold guess); the verified optima make the table.
 
     With ``polish`` the speeds of ``cold_speeds`` (default: all) are also solved cold and
     every speed warm from its neighbours' entries, and the lowest verified J is kept
@@ -218,15 +218,23 @@ def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8, log=
     from bipgait_ros.gait.pipeline import GaitFailure, solve_and_verify, verified_result
 
     best, failures = {}, {}
-    if start_from is None:
-        atlas = sweep(solver, speeds, start_speed, log=log)
-        best = {e.speed: e.result for e in atlas.entries if e.result is not None}
+    if start_from is None or start_from.another_robot:
+        done = None
+        if start_from is not None:  # the sweep's first speed from the other robot's optimum, not cold
+            v0 = min(speeds, key=lambda v: abs(v - start_speed))
+            try:
+                best[v0] = solve_and_verify(solver, v0, seeds=start_from)
+                done = {v0: best[v0].solution}
+            except GaitFailure as exc:
+                log(f"{v0:.3f} m/s from the {start_from.model_sha256[:8]} robot file's table: {exc}; cold")
+        atlas = sweep(solver, speeds, start_speed, log=log, done=done)
+        best.update({e.speed: e.result for e in atlas.entries if e.result is not None})
         failures = {e.speed: f"{e.speed:.3f} m/s: {e.failure}" for e in atlas.entries if e.result is None}
     else:
         for v in speeds:
-            at = [] if start_from.another_robot else np.flatnonzero(np.abs(start_from.speeds - v) < 1e-9)
+            at = np.flatnonzero(np.abs(start_from.speeds - v) < 1e-9)
             try:
-                best[v] = (verified_result(solver.nlp, start_from.entry(solver.options, int(at[0]))) if len(at)
+                best[v] = (verified_result(solver.nlp, start_from.entry(solver.options, int(at[0]))) if at.size
                            else solve_and_verify(solver, v, seeds=start_from))
             except (GaitFailure, ValueError) as exc:
                 failures[v] = f"{v:.3f} m/s: {exc}"
@@ -243,7 +251,8 @@ def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8, log=
         lam_x=np.array([s.lam_x for s in sols]), lam_g=np.array([s.lam_g for s in sols]),
         J=np.array([r.cycle.figures["J"] for r in done]),
         model_sha256=solver.robot.source_sha256, options_sha256=options_sha256(solver.options),
-        start_speed=float(start_speed if start_from is None else start_from.start_speed))
+        start_speed=float(start_speed if start_from is None or start_from.another_robot
+                          else start_from.start_speed))
     table.picks = interval_picks(solver, table, log)
     return table, failures
 

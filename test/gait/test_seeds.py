@@ -140,13 +140,13 @@ def test_a_damaged_table_is_ignored_with_its_reason(solver, table, tmp_path):
 
 
 def test_seeds_command_regenerates_a_table_for_a_changed_robot(solver, changed_robot, tmp_path):
-    """`bipgait seeds` for the changed file: its own table, which the next solve uses,
-    every speed started from the packaged table (the robot file it was changed from)."""
+    """`bipgait seeds` for the changed file: its own table, which the next solve uses; its
+    sweep starts from the packaged table (the robot file it was changed from), not cold."""
     proc = subprocess.run([sys.executable, "-m", "bipgait_ros.cli", "seeds", "--robot", str(changed_robot),
                            "--speeds", "0.4,0.45", "--start-speed", "0.4", "--no-polish", "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr
-    assert "starting every speed from the seed table" in proc.stderr
+    assert "the sweep starts at 0.4 m/s from the seed table" in proc.stderr
     robot = load_robot(changed_robot)
     table, note = find_seed_table(robot.source_sha256, solver.options, solver.nlp, tmp_path)
     assert table is not None and not table.another_robot, note
