@@ -16,6 +16,7 @@ from typing import Callable
 import numpy as np
 
 from bipgait_ros.gait.pipeline import GaitFailure, GaitResult, solve_and_verify
+from bipgait_ros.gait.seeds import SeedTable
 from bipgait_ros.gait.solve import GaitSolution, GaitSolver, Progress
 
 
@@ -78,11 +79,11 @@ def parse_speeds(spec: str) -> list[float]:
 
 
 def _attempt(solver: GaitSolver, speed: float, warm: GaitSolution | None, fallback,
-             on_progress=None) -> AtlasEntry:
+             on_progress=None, seeds=None) -> AtlasEntry:
     started = time.perf_counter()
     entry = AtlasEntry(speed, None, warm_from=warm.speed if warm else None)
     try:
-        entry.result = solve_and_verify(solver, speed, warm_start=warm, on_progress=on_progress)
+        entry.result = solve_and_verify(solver, speed, warm_start=warm, on_progress=on_progress, seeds=seeds)
     except GaitFailure as exc:
         entry.failure, entry.error = f"{exc.reason}: {exc}", exc
         if fallback is not None:
@@ -99,7 +100,8 @@ def sweep(solver: GaitSolver, speeds: list[float], start_speed: float | None = N
           done: dict[float, GaitSolution | None] | None = None,
           on_entry: Callable[[AtlasEntry], None] | None = None,
           fallback: Callable[[float], tuple[GaitResult | None, str]] | None = None,
-          on_progress: Callable[[float, Progress], None] | None = None) -> Atlas:
+          on_progress: Callable[[float, Progress], None] | None = None,
+          seeds: SeedTable | None = None) -> Atlas:
     """Solve every speed, warm-starting from the neighbour already solved.
 
     ``log`` gets a line per speed solved; ``on_progress(speed, progress)`` each solver
@@ -107,7 +109,9 @@ def sweep(solver: GaitSolver, speeds: list[float], start_speed: float | None = N
     warm start for the neighbours) or None (a recorded failure). ``on_entry``: called
     with each new entry as soon as it is settled (to keep it on disk).
     ``fallback(speed)``: tried where the warm and the cold start both failed; returns
-    (result or None, why not).
+    (result or None, why not). ``seeds``: a seed table that starts a speed with no
+    neighbour solved yet (the first) instead of the cold guess: another robot file's
+    (seeds.find_seed_table) for a changed robot's sweep.
     """
     speeds = sorted(speeds)
     start = speeds.index(min(speeds, key=lambda v: abs(v - start_speed))) if start_speed else 0
@@ -120,7 +124,8 @@ def sweep(solver: GaitSolver, speeds: list[float], start_speed: float | None = N
                 warm = solved[speeds[k]] or warm
                 continue
             report = None if on_progress is None else (lambda p, v=speeds[k]: on_progress(v, p))
-            entry = _attempt(solver, speeds[k], warm, fallback, report)  # falls back to cold by itself
+            entry = _attempt(solver, speeds[k], warm, fallback, report,  # falls back to cold by itself
+                             seeds if warm is None else None)
             atlas.entries.append(entry)
             solved[speeds[k]] = entry.result.solution if entry.result else None
             log(f"{speeds[k]:.3f} m/s: " + ("verified" if entry.result else entry.failure))

@@ -219,16 +219,8 @@ def build_seed_table(solver, speeds: list[float], start_speed: float = 0.8, log=
 
     best, failures = {}, {}
     if start_from is None or start_from.another_robot:
-        done = None
-        if start_from is not None:  # the sweep's first speed from the other robot's optimum, not cold
-            v0 = min(speeds, key=lambda v: abs(v - start_speed))
-            try:
-                best[v0] = solve_and_verify(solver, v0, seeds=start_from)
-                done = {v0: best[v0].solution}
-            except GaitFailure as exc:
-                log(f"{v0:.3f} m/s from the {start_from.model_sha256[:8]} robot file's table: {exc}; cold")
-        atlas = sweep(solver, speeds, start_speed, log=log, done=done)
-        best.update({e.speed: e.result for e in atlas.entries if e.result is not None})
+        atlas = sweep(solver, speeds, start_speed, log=log, seeds=start_from)
+        best = {e.speed: e.result for e in atlas.entries if e.result is not None}
         failures = {e.speed: f"{e.speed:.3f} m/s: {e.failure}" for e in atlas.entries if e.result is None}
     else:
         for v in speeds:

@@ -177,6 +177,7 @@ def solve_variant(task: VariantTask) -> dict:
     """
     from bipgait_ros.gait.atlas import sweep
     from bipgait_ros.gait.multistart import guess_grid, multistart_in_process, spread
+    from bipgait_ros.gait.seeds import find_seed_table
     from bipgait_ros.gait.solve import GaitSolver
     from bipgait_ros.model.robot import robot_from_bytes
 
@@ -214,8 +215,11 @@ def solve_variant(task: VariantTask) -> dict:
     with _SOLVE_LOCK:
         solver = GaitSolver(robot, task.options)
         summary["setup_time_s"] = solver.setup_time_s
+        # the variant's first speed from the packaged table (the base robot's optima) where
+        # its options fit, not the cold guess (docs/SWEEP.md)
+        seeds, _ = find_seed_table(robot.source_sha256, task.options, solver.nlp)
         sweep(solver, list(task.speeds), task.start_speed, log=lambda m: None, done=done,
-              on_entry=on_entry, fallback=fallback if task.multistart else None)
+              on_entry=on_entry, fallback=fallback if task.multistart else None, seeds=seeds)
     return summary
 
 
