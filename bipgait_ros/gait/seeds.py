@@ -9,7 +9,7 @@ hash (:func:`options_sha256`, as the service cache's keys). A table of other opt
 is ignored, with a note saying so. Where no table was made for this robot file, one made
 for another robot file with these options still gives the first gaits their starts (its
 optima are another robot's: moved to this one they are warm starts, never kept as its
-optima; a trunk 9 % heavier took 20 / 12 iterations from the BIP's table at 0.4 / 1.3 m/s
+optima; a trunk 9 % heavier took 11 / 16 iterations from the BIP's table at 0.4 / 1.3 m/s
 against 183 / 311 cold, to the same optimum, docs/SOLVER.md). Regenerate the packaged
 table after changing ``config/bip.yaml`` or the default options with one command (it
 starts from the table it replaces)::
