@@ -12,7 +12,7 @@ from typing import Callable
 from bipgait_ros.gait.cycle import GaitCycle
 from bipgait_ros.gait.guess import GuessShape
 from bipgait_ros.gait.nlp import GaitNLP
-from bipgait_ros.gait.seeds import SeedTable
+from bipgait_ros.gait.seeds import SeedTable, of_another_robot
 from bipgait_ros.gait.solve import (SCREENING, WARM_PRIMAL_DUAL, Budget, GaitSolution, GaitSolver, Progress,
                                    Screening, SolveCancelled, WarmSettings)
 from bipgait_ros.gait.verify import sample_and_verify
@@ -82,7 +82,7 @@ def warm_attempts(warm_start: GaitSolution | None, seeded: list[GaitSolution], s
     optima = seeded[:1] + ([warm_start] if warm_start is not None else []) + seeded[1:]
     if not optima:
         return []
-    last = WARM_OTHER_ROBOT_BUDGET if "seed_robot_sha256" in optima[0].notes else WARM_LAST_BUDGET
+    last = WARM_OTHER_ROBOT_BUDGET if of_another_robot(optima[0]) else WARM_LAST_BUDGET
     return [_first_try(s, speed) for s in optima] + [Attempt(optima[0], WARM_SETTINGS_ALT, last)]
 
 
@@ -93,7 +93,7 @@ def _first_try(start: GaitSolution, speed: float) -> Attempt:
     packaged steps were solved between (to 1e-9; pushes of 1e-6, or screening, moved them
     beyond that and no packaged step was served). Another robot file's optimum
     (``seeds.find_seed_table``) is no optimum here, whatever its speed."""
-    if abs(start.speed - speed) < 1e-9 and "seed_robot_sha256" not in start.notes:
+    if abs(start.speed - speed) < 1e-9 and not of_another_robot(start):
         return Attempt(start, WARM_PRIMAL_DUAL, WARM_BUDGET)
     return Attempt(start, WARM_SETTINGS, WARM_BUDGET, screened=True)
 

@@ -116,7 +116,7 @@ class SeedTable:
                             options, name, lam_x=self.lam_x[k], lam_g=self.lam_g[k])
         seed.notes["seed_table"] = f"{name} ({self.speeds[k]:.2f} m/s)"
         if self.another_robot:
-            seed.notes["seed_robot_sha256"] = self.model_sha256
+            seed.notes[_OTHER_ROBOT] = self.model_sha256
         return seed
 
     def save(self, path: Path) -> Path:
@@ -191,6 +191,16 @@ def find_seed_table(model_sha256: str, options: GaitOptions, nlp: GaitNLP,
         return None, f"seed table {path.name} ignored: its unknowns do not fit this NLP"
     return table, (f"seed table {path.name}: {len(table.speeds)} speeds "
                    f"{table.speeds[0]:.2f}-{table.speeds[-1]:.2f} m/s")
+
+
+_OTHER_ROBOT = "seed_robot_sha256"
+"""The note of a table entry made for another robot file: the sha256 of that file."""
+
+
+def of_another_robot(start: GaitSolution) -> bool:
+    """Whether ``start`` is an entry of another robot file's table (:func:`find_seed_table`):
+    a start for this robot's solves, not one of its optima."""
+    return _OTHER_ROBOT in start.notes
 
 
 def _fits(table: SeedTable, nlp: GaitNLP) -> bool:
