@@ -3,17 +3,22 @@
 neighbouring atlas speeds (0.1 m/s apart, up and down) and start and stop steps, each from
 its own guess (steps.py), verified on the 1 kHz grid with its junctions.
 
-Not a test. The cycles come from the packaged seed table; the two solvers share the
-cycle solver and alternate which goes first. Per step: wall time of the solve with its
-verification, IPOPT's or the method's iterations, J, and whether the method handed over
-to IPOPT (its report's message).
+Not a test. The cycles come from the packaged seed table; the solvers share the cycle
+solver and take turns at going first. ``--multipliers carried,none``: a transition starts
+from gait A's step with A's cycle multipliers carried to its rows (multipliers.py, what
+the planner does), or from the step alone under the cold settings (before 2026-12-18's
+fifth session); starts and stops have no carried multipliers. Per step: wall time of the
+solve with its verification, IPOPT's or the method's iterations, J, and whether the
+method handed over to IPOPT (its report's message).
 
     .venv/bin/python benchmarks/bench_condensed_steps.py --out benchmarks/results/condensed_steps.json
     .venv/bin/python benchmarks/bench_condensed_steps.py --speeds 0.4,0.5,0.6 --starts ""
+    .venv/bin/python benchmarks/bench_condensed_steps.py --solvers condensed --multipliers carried,none --starts ""
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import json
 import os
@@ -30,6 +35,8 @@ def main() -> int:
     ap.add_argument("--starts", default="0.4",
                     help="speeds of the start and stop steps (default 0.4: into and from 0.8 and 1.2 m/s neither "
                     "solver finds a verified one; walks start and stop through 0.4)")
+    ap.add_argument("--solvers", default="ipopt,condensed", help="some of ipopt,condensed")
+    ap.add_argument("--multipliers", default="carried", help="some of carried,none (transitions' starts)")
     ap.add_argument("--out", help="write the results as JSON here")
     args = ap.parse_args()
 
@@ -50,8 +57,11 @@ def main() -> int:
     speeds = [float(v) for v in args.speeds.split(",")]
     starts = [float(v) for v in args.starts.split(",") if v]
     cycles = {v: solve_and_verify(cycle, v, seeds=seeds) for v in sorted(set(speeds + starts))}
+    names = args.solvers.split(",")
     solvers = {name: StepSolvers(robot, cycle.options, cycle=cycle, step_solver=cls)
-               for name, cls in (("ipopt", GaitSolver), ("condensed", CondensedSolver))}
+               for name, cls in (("ipopt", GaitSolver), ("condensed", CondensedSolver)) if name in names}
+    variants = [(name, mode) for mode in args.multipliers.split(",") for name in names]
+    labels = [name if mode == "carried" else f"{name}, no multipliers" for name, mode in variants]
     problems = []
     for a, b in zip(speeds, speeds[1:]):
         problems += [("transition", a, b), ("transition", b, a)]
@@ -62,9 +72,13 @@ def main() -> int:
     rows = []
     for i, (kind, a, b) in enumerate(problems):
         row = {"kind": kind, "from": 0.0 if kind == "start" else a, "to": 0.0 if kind == "stop" else b}
-        order = ("ipopt", "condensed") if i % 2 == 0 else ("condensed", "ipopt")
-        for name in order:
+        turn = i % len(variants)
+        for (name, mode), label in list(zip(variants, labels))[turn:] + list(zip(variants, labels))[:turn]:
+            if kind != "transition" and mode != "carried":
+                continue  # starts and stops carry none either way
             problem = make[kind](solvers[name], a, b)
+            if mode == "none":
+                problem = dataclasses.replace(problem, multipliers=None)
             problem.solver  # its set-up is not the solve's
             started = time.perf_counter()
             try:
@@ -73,29 +87,31 @@ def main() -> int:
             except GaitFailure as exc:
                 solution, verified, j = exc.solution, False, None
             rep = solution.report if solution is not None else None
-            row[name] = {"total_s": time.perf_counter() - started, "verified": verified, "J": j,
-                         "iterations": rep.iterations if rep else None, "solve_s": rep.solve_time_s if rep else None,
-                         "status": rep.status if rep else None, "message": rep.message if rep else None,
-                         "start": solution.initial_guess if solution is not None else None}
+            row[label] = {"total_s": time.perf_counter() - started, "verified": verified, "J": j,
+                          "iterations": rep.iterations if rep else None, "solve_s": rep.solve_time_s if rep else None,
+                          "status": rep.status if rep else None, "message": rep.message if rep else None,
+                          "start": solution.initial_guess if solution is not None else None}
         rows.append(row)
-        ip, co = row["ipopt"], row["condensed"]
-        same = (ip["J"] is not None and co["J"] is not None and abs(co["J"] - ip["J"]) <= 1e-6 * abs(ip["J"]))
-        handed = "IPOPT from the same start" in (co["message"] or "")
-        print(f"{kind:10s} {row['from']:4.2f} -> {row['to']:4.2f}: ipopt {ip['total_s']:7.2f} s {ip['iterations']} it  "
-              f"condensed {co['total_s']:7.2f} s {co['iterations']} it{' (handed to IPOPT)' if handed else ''}  "
-              f"same J: {same}", flush=True)
-    done = [r for r in rows if r["ipopt"]["verified"] and r["condensed"]["verified"]]
+        ran = [label for label in labels if label in row]
+        js = [row[label]["J"] for label in ran if row[label]["J"] is not None]
+        same = len(js) == len(ran) and max(js) - min(js) <= 1e-6 * abs(js[0])
+        print(f"{kind:10s} {row['from']:4.2f} -> {row['to']:4.2f}: " + "  ".join(
+            f"{label} {row[label]['total_s']:6.2f} s {row[label]['iterations']} it"
+            + (" (handed to IPOPT)" if "IPOPT from the same start" in (row[label]["message"] or "") else "")
+            for label in ran) + f"  same J: {same}", flush=True)
     summary = {}
-    if done:
-        summary = {name: {"median_total_s": statistics.median(r[name]["total_s"] for r in done),
-                          "sum_total_s": sum(r[name]["total_s"] for r in done),
-                          "median_iterations": statistics.median(r[name]["iterations"] for r in done)}
-                   for name in ("ipopt", "condensed")}
-        summary["handed_to_ipopt"] = sum("IPOPT from the same start" in (r["condensed"]["message"] or "") for r in rows)
-        summary["faster"] = sum(r["condensed"]["total_s"] < r["ipopt"]["total_s"] for r in done)
-        summary["verified_both"] = len(done)
-        summary["steps"] = len(rows)
-        print(json.dumps(summary, indent=1))
+    for label in labels:
+        done = [r for r in rows if label in r and r[label]["verified"] and r["kind"] == "transition"]
+        if done:
+            times = [r[label]["total_s"] for r in done]
+            summary[label] = {"transitions_verified": len(done), "median_total_s": statistics.median(times),
+                              "max_total_s": max(times), "sum_total_s": sum(times),
+                              "median_iterations": statistics.median(r[label]["iterations"] for r in done),
+                              "under_0.25_s": sum(t < 0.25 for t in times),
+                              "handed_to_ipopt": sum("IPOPT from the same start" in (r[label]["message"] or "")
+                                                     for r in done)}
+    summary["transitions"] = sum(r["kind"] == "transition" for r in rows)
+    print(json.dumps(summary, indent=1))
     meta = {"date": datetime.date.today().isoformat(), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
             "python": platform.python_version(),
             "load_average_1min": {"start": load_start, "end": os.getloadavg()[0]}}

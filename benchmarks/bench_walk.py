@@ -88,10 +88,12 @@ def bench(speed: float, repeats: int) -> dict:
         planner = _planner(store)
         problem = transition_problem(planner.solvers, planner.cycle(a), planner.cycle(b))
         source = solve_problem(transition_problem(planner.solvers, planner.cycle(b), planner.cycle(c)))
-        neighbour = dataclasses.replace(problem, w0=source.solution.z[: problem.nlp.n_w], fallbacks=[],
+        neighbour = dataclasses.replace(problem, w0=source.solution.z[: problem.nlp.n_w], fallbacks=[], multipliers=None,
                                         origin=f"the {b} -> {c} m/s transition's optimum (no multipliers)")
         out = {"transition": [a, b], "warm_from": [b, c],
-               "cold (gait A's step)": timed(lambda: solve_problem(problem)),
+               "gait A's step with its cycle's multipliers (the planner's start)": timed(lambda: solve_problem(problem)),
+               "gait A's step alone (cold settings)":
+                   timed(lambda: solve_problem(dataclasses.replace(problem, multipliers=None, fallbacks=[]))),
                "warm (neighbour's optimum and multipliers, IPOPT warm-start settings)":
                    timed(lambda: solve_problem(problem, source.solution)),
                "neighbour's optimum as the guess (cold settings)": timed(lambda: solve_problem(neighbour))}

@@ -95,14 +95,7 @@ class StructuredDerivatives:
         z, p = ca.SX.sym("z", nlp.n_z), ca.SX.sym("p", nlp.n_p)
         keys = nlp.phase_keys
         models = [nlp.phase_model[key] for key in keys]
-        outputs = [ca.SX.sym("O", nlp.instant[m].size1_out(0), nlp.lifted[key]["n"]) for key, m in zip(keys, models)]
-        o_all = ca.vertcat(*[ca.vec(o) for o in outputs])
-        f, g = nlp.assemble(z, p, *outputs)
-        coefficients = ca.vertcat(ca.jacobian(f, o_all), ca.jacobian(g, o_all))
-        if ca.depends_on(coefficients, ca.vertcat(z, p, o_all)):
-            raise ValueError("the NLP's f and g must be linear in the instants' outputs")
-        coefficients = ca.sparsify(ca.evalf(coefficients))
-        e, big_e = coefficients[0, :], coefficients[1:, :]
+        e, big_e = nlp.output_coefficients
 
         args = nlp.instant_arguments(z, p)
         stacked = ca.vertcat(*[ca.vec(args[key]) for key in keys])
@@ -114,8 +107,8 @@ class StructuredDerivatives:
         affine = ca.Function("instant_map", [p], [selection, ca.substitute(stacked, z, ca.DM.zeros(nlp.n_z))])
 
         # The part not through the instants' outputs (lifting, dense joint bounds, eq. 52).
-        lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
-        zeros = [ca.DM.zeros(o.shape) for o in outputs]
+        lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", big_e.size1())
+        zeros = [ca.DM.zeros(nlp.instant[m].size1_out(0), nlp.lifted[key]["n"]) for key, m in zip(keys, models)]
         f0, g0 = nlp.assemble(z, p, *zeros)
         rest = ca.Function("rest", [z, p], [f0, ca.gradient(f0, z), g0, ca.jacobian(g0, z)])
         rest_f = ca.Function("rest_f", [z, p], [f0])
@@ -158,7 +151,7 @@ class StructuredDerivatives:
                           (built + built_light) if self.compiled else blocks + light))
 
         x, pm = ca.MX.sym("x", nlp.n_z), ca.MX.sym("p", nlp.n_p)
-        mf, mg = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
+        mf, mg = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", big_e.size1())
         f0, gf0, g0, jg0 = rest(x, pm)
         s, offset = affine(pm)
         hess = rest_hessian(x, pm, mf, mg)

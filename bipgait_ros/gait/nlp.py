@@ -23,9 +23,11 @@ instants, the path constraints and the criterion; only the junctions differ.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
+import scipy.sparse as sp
 
 from bipgait_ros.gait.phases import POINT_OUTPUTS, SS_COORDS, Phases, obstacle_height
 from bipgait_ros.gait.splines import ClampedSpline, gauss_legendre_points
@@ -458,6 +460,52 @@ class GaitNLP:
         self.constraints = ca.Function("constraints", [z, p], [g_expr])
         self.lbz, self.ubz = self._variable_bounds()
         self.lift_function = self._build_lift_function()
+
+    @cached_property
+    def output_coefficients(self) -> tuple[ca.DM, ca.DM]:
+        """(e, E): df/dO and dg/dO, the constant coefficients of the instants' outputs O
+        (one column per output row and instant, phase by phase, instant by instant) in f
+        and g, which are linear in O for a given z (derivatives.py builds on this)."""
+        z, p = ca.SX.sym("z", self.n_z), ca.SX.sym("p", self.n_p)
+        outputs = [ca.SX.sym("O", self.instant[self.phase_model[key]].size1_out(0), self.lifted[key]["n"])
+                   for key in self.phase_keys]
+        o_all = ca.vertcat(*[ca.vec(o) for o in outputs])
+        f, g = self.assemble(z, p, *outputs)
+        coefficients = ca.vertcat(ca.jacobian(f, o_all), ca.jacobian(g, o_all))
+        if ca.depends_on(coefficients, ca.vertcat(z, p, o_all)):
+            raise ValueError("the NLP's f and g must be linear in the instants' outputs")
+        coefficients = ca.sparsify(ca.evalf(coefficients))
+        return coefficients[0, :], coefficients[1:, :]
+
+    @cached_property
+    def row_identities(self) -> list:
+        """What each constraint row is, comparable across the kinds of step of one robot
+        and options (multipliers.carried_multipliers). A path-constraint row: its family
+        and what it reads of the instants' outputs, (phase, tau, output row, coefficient)
+        in E. A row of the direct part (lifting, dense joint bounds, junctions): its
+        family, which run of that family it lies in, its place there, the run's length."""
+        columns = []
+        for key in self.phase_keys:
+            n_out = self.instant[self.phase_model[key]].size1_out(0)
+            columns += [(key, round(float(t), 12), r) for t in self.lifted[key]["tau"] for r in range(n_out)]
+        e = sp.csr_matrix(self.output_coefficients[1].sparse())
+        identities, runs, run_start = [], {}, None
+        for row, family in enumerate(self.g_family.tolist()):
+            part = slice(e.indptr[row], e.indptr[row + 1])
+            reads = tuple((columns[c], round(float(v), 9)) for c, v in zip(e.indices[part], e.data[part]))
+            if reads:
+                identities.append((family, reads))
+                run_start = None
+                continue
+            if run_start is None or identities[run_start][0] != family:
+                runs[family] = runs.get(family, -1) + 1
+                run_start = row
+            identities.append((family, runs[family], row - run_start))
+        lengths: dict = {}
+        for identity in identities:
+            if len(identity) == 3:
+                lengths[identity[:2]] = lengths.get(identity[:2], 0) + 1
+        return [identity + (lengths[identity[:2]],) if len(identity) == 3 else identity for identity in identities]
 
     def instant_arguments(self, z, p) -> dict:
         """Per phase, the instants' arguments a = (Y column, T, geometry), one column

@@ -34,10 +34,11 @@ import casadi as ca
 import numpy as np
 
 from bipgait_ros.gait.cycle import GaitCycle
+from bipgait_ros.gait.multipliers import carried_multipliers
 from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, STOP_STEP, GaitNLP, GaitOptions, StepKind, boundary_parameters
 from bipgait_ros.gait.phases import Phases
-from bipgait_ros.gait.pipeline import INFEASIBLE_STATUSES, GaitFailure, GaitResult
-from bipgait_ros.gait.solve import CondensedSolver, GaitSolution, GaitSolver
+from bipgait_ros.gait.pipeline import INFEASIBLE_STATUSES, WARM_SETTINGS_ALT, GaitFailure, GaitResult
+from bipgait_ros.gait.solve import WARM_PRIMAL_DUAL, CondensedSolver, GaitSolution, GaitSolver
 from bipgait_ros.gait.transitions import SWAP, X_M, next_step_frame, toe_off_posture
 from bipgait_ros.gait.verify import FORCE_SWAP, U_SWAP, sample_step
 from bipgait_ros.model.dynamics import BipedDynamics
@@ -243,6 +244,22 @@ def _cycle_parts(solvers: StepSolvers, result: GaitResult) -> dict:
     return {name: w[sl] for name, sl in nlp.slices.items()} | {"x_m": w[nlp.slices["x_b"]][list(X_M)]}
 
 
+def _cycle_multipliers(solvers: StepSolvers, kind: StepKind, result: GaitResult) -> tuple | None:
+    """The cycle optimum's multipliers carried to the ``kind`` of step's rows, for a start
+    from that cycle's step (multipliers.py); None if the result has none."""
+    solution = result.solution
+    if solution.lam_x is None or solution.lam_g is None:
+        return None
+    return carried_multipliers(solvers.nlp(CYCLE_STEP), solvers.nlp(kind), solution.lam_x, solution.lam_g)
+
+
+CARRIED_START = WARM_SETTINGS_ALT
+"""How a step starts from a guess with carried multipliers: IPOPT's warm start with
+pushes of 1e-4. Over the 28 transitions between neighbouring atlas speeds (condensed
+method) 1e-4 took a median 28.5 iterations, at most 0.75 s; 1e-6 30, at most 2.0 s
+(docs/WALKING.md)."""
+
+
 def _cycle_guess(nlp: GaitNLP, c: dict) -> np.ndarray:
     """A transition guessed as the step of one of its cycles. From gait A's step the
     entry fits exactly; the mean of A's and B's steps, used before, did not work with
@@ -391,7 +408,8 @@ def _stop_guess(nlp: GaitNLP, a: dict, rest: BoundaryState, l_rear: float) -> np
 class StepProblem:
     """A non-periodic step to solve: its kind and speeds, the solver of its NLP, the NLP
     parameter p (its boundary states, :func:`~bipgait_ros.gait.nlp.boundary_parameters`)
-    and an initial guess w0 with where it came from."""
+    and an initial guess w0 with where it came from, and the multipliers it starts with,
+    if any."""
 
     kind: str
     from_speed: float
@@ -401,7 +419,8 @@ class StepProblem:
     p: np.ndarray
     w0: np.ndarray
     origin: str
-    fallbacks: list = field(default_factory=list)  # (w0, origin) tried in turn if w0 fails
+    multipliers: tuple | None = None  # (lam_x, lam_g) to start w0 with (a primal-dual start)
+    fallbacks: list = field(default_factory=list)  # (w0, origin, multipliers) tried in turn if w0 fails
 
     @property
     def label(self) -> str:
@@ -422,7 +441,8 @@ def transition_problem(solvers: StepSolvers, a: GaitResult, b: GaitResult) -> St
     p = boundary_parameters(entry.l_rear, exit_.l_rear, entry.triple(), exit_.triple())
     guess_a, guess_b = (_cycle_guess(solvers.nlp(BOUNDED_STEP), _cycle_parts(solvers, r)) for r in (a, b))
     return StepProblem("transition", a.cycle.speed, b.cycle.speed, solvers, BOUNDED_STEP, p, guess_a,
-                       "gait A's step", [(guess_b, "gait B's step")])
+                       "gait A's step", _cycle_multipliers(solvers, BOUNDED_STEP, a),
+                       [(guess_b, "gait B's step", None)])
 
 
 def start_problem(solvers: StepSolvers, b: GaitResult) -> StepProblem:
@@ -476,13 +496,15 @@ def solve_problem(problem: StepProblem, warm: GaitSolution | None = None, on_pro
     nlp = problem.nlp
     if warm is not None:
         w0 = nlp.within_bounds(warm.z)
-        starts = [(w0, f"warm start from {warm.notes.get('label', warm.initial_guess)}", (warm.lam_x, warm.lam_g))]
+        starts = [(w0, f"warm start from {warm.notes.get('label', warm.initial_guess)}", (warm.lam_x, warm.lam_g),
+                   WARM_PRIMAL_DUAL)]
     else:
-        starts = [(w, origin, None) for w, origin in [(problem.w0, problem.origin), *problem.fallbacks]]
+        starts = [(w, origin + (" with its cycle's multipliers" if mult is not None else ""), mult, CARRIED_START)
+                  for w, origin, mult in [(problem.w0, problem.origin, problem.multipliers), *problem.fallbacks]]
     failures = []
-    for w0, origin, multipliers in starts:
+    for w0, origin, multipliers, settings in starts:
         solution = problem.solver.solve_parameters(problem.p, nlp.lift(w0, problem.p), origin, multipliers,
-                                                   on_progress, cancel)
+                                                   on_progress, cancel, settings=settings)
         solution.notes["label"] = problem.label
         try:
             return step_from_solution(problem, solution)

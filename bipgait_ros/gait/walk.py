@@ -252,8 +252,8 @@ class WalkPlanner:
             # polished table's 0.4 m/s cycle the start took 112 iterations from the previous
             # start's optimum, 200 with its multipliers, and was infeasible from its own
             # guess after 514); the problem's own guesses follow if it fails.
-            problem.fallbacks.insert(0, (problem.w0, problem.origin))
-            problem.w0 = problem.nlp.within_bounds(warm.z)
+            problem.fallbacks.insert(0, (problem.w0, problem.origin, problem.multipliers))
+            problem.w0, problem.multipliers = problem.nlp.within_bounds(warm.z), None
             problem.origin = f"the optimum of {warm.notes.get('label') or warm.notes.get('stored', 'a stored step')}"
         self.log(f"{problem.label} (from {problem.origin})")
         try:

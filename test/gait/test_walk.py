@@ -16,6 +16,7 @@ from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, FAMILIES, STOP_STEP, 
 from bipgait_ros.gait.pipeline import GaitFailure
 from bipgait_ros.gait.phases import Phases
 from bipgait_ros.gait.step_cache import StepStore, packaged_step_dir
+from bipgait_ros.gait.multipliers import carried_multipliers
 from bipgait_ros.gait.steps import BoundaryState, Step, rest_stance, transition_problem
 from bipgait_ros.gait.transitions import SWAP
 from bipgait_ros.gait.verify import TOLERANCES
@@ -57,6 +58,41 @@ def test_transition_is_verified_and_has_the_next_gaits_step_length(solved):
     assert tr.entry.l_rear == pytest.approx(a.cycle.step_length, abs=1e-12)
     # its own durations are free: the mean speed lies between the two gaits' (or near)
     assert 0.3 < tr.figures["speed"] < 0.6
+
+
+def test_cycle_multipliers_are_carried_to_the_same_rows_of_a_step(solved):
+    """A transition starts from gait A's step with A's multipliers (multipliers.py): each
+    carried row is the cycle's row of the same quantity at the same instant."""
+    solvers, a, b, tr = solved
+    cycle, bounded = solvers.nlp(CYCLE_STEP), solvers.nlp(BOUNDED_STEP)
+    for nlp in (cycle, bounded):
+        assert len(set(nlp.row_identities)) == len(nlp.lbg)
+    lam_x, lam_g = a.solution.lam_x, a.solution.lam_g
+    same_x, same_g = carried_multipliers(cycle, cycle, lam_x, lam_g)
+    assert np.array_equal(same_g, lam_g) and np.array_equal(same_x, lam_x)
+
+    problem = transition_problem(solvers, a, b)
+    carried_x, carried_g = problem.multipliers
+    where = {identity: row for row, identity in enumerate(cycle.row_identities)}
+    pairs = np.array([(row, where[i]) for row, i in enumerate(bounded.row_identities) if i in where])
+    unmatched = set(range(len(bounded.lbg))) - set(pairs[:, 0].tolist())
+    # unmatched: junction rows and the checks near a non-periodic double support's ends
+    assert "acceleration_continuity" in set(bounded.g_family[list(unmatched)])
+    assert len(unmatched) < 60 and np.all(carried_g[list(unmatched)] == 0.0)
+    assert np.array_equal(carried_g[pairs[:, 0]], lam_g[pairs[:, 1]])
+    # gait A's step in both NLPs: its double support is the same motion, so every row of it
+    # carried has the value of the cycle's row it came from
+    g_cycle = np.array(cycle.constraints(a.solution.z, a.cycle.speed)).ravel()
+    g_step = np.array(bounded.constraints(bounded.lift(problem.w0, problem.p), problem.p)).ravel()
+    ds = np.array([len(bounded.row_identities[r]) == 2
+                   and all(read[0][0] == "double_support" for read in bounded.row_identities[r][1])
+                   for r in pairs[:, 0]])
+    assert ds.sum() > 1000
+    np.testing.assert_allclose(g_step[pairs[ds, 0]], g_cycle[pairs[ds, 1]], rtol=0, atol=1e-9)
+    # the bounds of the unknowns both have: durations, (m)'s posture, knots, control points
+    assert carried_x[bounded.slices["t_ss"]] == lam_x[cycle.slices["t_ss"]]
+    np.testing.assert_array_equal(carried_x[bounded.n_w:], lam_x[cycle.n_w:])
+    assert "with its cycle's multipliers" in tr.solution.initial_guess
 
 
 def test_walk_of_cycle_transition_cycle_is_continuous_at_every_junction(solved):
