@@ -16,7 +16,8 @@ Modes:
               neighbour on the generating sweep's side);
   transition  the transition step from the gait 0.1 m/s away to this speed's (both cycles
               from the seed table by IPOPT, untimed), from the bounded step's own guess
-              (steps.py), by the solver named (SLSQP: IPOPT's);
+              (steps.py: gait A's step with its cycle's multipliers), by the solver
+              named (SLSQP: IPOPT's);
   first       a first gait as the node and `bipgait solve` find it: the whole chain of
               pipeline.solve_and_verify (the seed table's starts with their budgets, then
               the cold guess); iterations and solve time summed over its attempts.

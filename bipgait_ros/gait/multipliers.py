@@ -4,8 +4,10 @@ A transition or stop step starts from gait A's step (steps.py): at that guess mo
 rows are the cycle's own path constraints at the same instants, so the cycle optimum's
 multipliers are a primal-dual start for the step, where the step's own guess had none
 and IPOPT (or the condensed method) began from the cold settings. Over the 28
-transitions between neighbouring atlas speeds this halved the iterations (median 50.5 ->
-28.5) and the solve time (docs/WALKING.md, "Transitions from gait A's multipliers").
+transitions between neighbouring atlas speeds the condensed method's median went from
+50.5 to 28.5 iterations and from 0.71 to 0.39 s, IPOPT's from 1.14 to 0.73 s
+(docs/WALKING.md, "Transitions from gait A's multipliers"). Stop steps gained nothing
+and keep their cold start.
 
 Rows are matched by what they are (``GaitNLP.row_identities``): a path
 constraint by the instant (phase and normalised time) and the outputs it reads, a row

@@ -242,8 +242,8 @@ class WalkPlanner:
         if warm is None and kind != "transition":
             # Start and stop steps also start from the step of the same kind nearest in
             # speeds (their own guesses are poor). Transitions do not: from gait A's step
-            # 0.4 -> 0.5 m/s takes 81 iterations, warm from the 0.5 -> 0.6 optimum and its
-            # multipliers it found none in 400 (docs/WALKING.md).
+            # and its cycle's multipliers 0.4 -> 0.5 m/s takes 34 iterations, warm from the
+            # 0.5 -> 0.6 optimum and its multipliers it found none in 400 (docs/WALKING.md).
             same = [s for k, s in self.transitions.items() if k[0] == kind]
             near = min(same, key=lambda s: abs(s.from_speed - a) + abs(s.to_speed - b)) if same else None
             warm = near.solution if near is not None else None
