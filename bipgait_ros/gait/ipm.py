@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Callable
 
 import casadi as ca
@@ -137,19 +138,52 @@ class _RowBlock:
         self.colind = np.concatenate([[0], np.cumsum(np.bincount(self.cols, minlength=n))])
         order = np.lexsort((self.cols, self.rows))  # CSC order -> CSR order
         self.csr_order, self.csr_cols = order, self.cols[order]
-        self.csr_rows = self.rows[order]
         self.indptr = np.concatenate([[0], np.cumsum(np.bincount(self.rows, minlength=len(rows)))])
 
     def csc(self, values: np.ndarray) -> sp.csc_matrix:
         return sp.csc_matrix((values[self.mask], self.rows, self.colind), shape=self.shape)
 
     def gram(self, values: np.ndarray, weights: np.ndarray) -> np.ndarray:
-        """J^T diag(weights) J, dense (J: these rows of the matrix with ``values``)."""
-        v = values[self.mask]
-        transposed = sp.csr_matrix((v, self.rows, self.colind), shape=self.shape[::-1])  # CSC of J = CSR of J^T
-        weighted = sp.csr_matrix((v[self.csr_order] * weights[self.csr_rows], self.csr_cols, self.indptr),
-                                 shape=self.shape)
-        return (transposed @ weighted).toarray()
+        """J^T diag(weights) J, dense (J: these rows of the matrix with ``values``): the
+        sum over groups of rows with the same columns (an instant's path constraints, a
+        dense joint bound's control points) of V^T diag(w) V, in batches of groups with
+        as many columns, then scattered into the result. 3-4x faster than scipy's sparse
+        product, whose symbolic pass alone took ~0.9 ms per call on a transition."""
+        v = np.append(values[self.mask][self.csr_order], 0.0)  # CSR order, then the padding's zero
+        w = np.append(weights, 0.0)
+        out = np.zeros(self.shape[1] ** 2)
+        for values_at, rows_at, scatter in self._batches:
+            block = v[values_at]                                   # (groups, rows, columns)
+            products = np.matmul(block.transpose(0, 2, 1), block * w[rows_at][:, :, None])
+            out += np.bincount(scatter, products.ravel(), minlength=out.size)
+        return out.reshape(self.shape[1], self.shape[1])
+
+    @cached_property
+    def _batches(self) -> list:
+        """Per number of columns: the index of each group's values in the CSR nonzeros
+        (padded rows point past them), of its rows, and where its products go."""
+        n, padding_value, padding_row = self.shape[1], len(self.csr_cols), self.shape[0]
+        groups: dict = {}
+        for row in range(self.shape[0]):
+            part = slice(self.indptr[row], self.indptr[row + 1])
+            if part.stop > part.start:
+                groups.setdefault(tuple(self.csr_cols[part].tolist()), []).append(row)
+        by_width: dict = {}
+        for columns, rows in groups.items():
+            by_width.setdefault(len(columns), []).append((columns, rows))
+        batches = []
+        for width, members in by_width.items():
+            height = max(len(rows) for _, rows in members)
+            values_at = np.full((len(members), height, width), padding_value)
+            rows_at = np.full((len(members), height), padding_row)
+            scatter = np.empty((len(members), width, width), dtype=np.int64)
+            for k, (columns, rows) in enumerate(members):
+                values_at[k, :len(rows)] = self.indptr[rows][:, None] + np.arange(width)
+                rows_at[k, :len(rows)] = rows
+                c = np.asarray(columns)
+                scatter[k] = c[:, None] * n + c[None, :]
+            batches.append((values_at, rows_at, scatter.ravel()))
+        return batches
 
     def dense(self, values: np.ndarray) -> np.ndarray:
         out = np.zeros(self.shape)
@@ -329,6 +363,8 @@ class _Point:
     jac: np.ndarray | None = None   # nonzeros of jac g
     JE: sp.csc_matrix | None = None
     JI: sp.csc_matrix | None = None
+    JEt: sp.csr_matrix | None = None  # their transposes, made once (scipy builds one per .T)
+    JIt: sp.csr_matrix | None = None
     H: np.ndarray | None = None
 
     def mean_complementarity(self) -> float:
@@ -410,6 +446,7 @@ class _Scaled:
         pt.f, pt.grad, pt.g = float(f[0]) * self.obj_scale, grad * self.obj_scale, g * self.row_scale
         pt.jac = jnz * self._jnz_scale
         pt.JE, pt.JI = self.blockE.csc(pt.jac), self.blockI.csc(pt.jac)
+        pt.JEt, pt.JIt = pt.JE.T, pt.JI.T
         rows, cols = ipm._hess_index
         h = np.zeros((self.n, self.n))
         h[rows, cols] = ipm._hess(pt.x, self.p, [self.obj_scale], self._y(pt) * self.row_scale)[0]
@@ -461,7 +498,7 @@ class _Scaled:
     def _lagrangian_gradient(self, pt: _Point, bound_multipliers: np.ndarray):
         """The Lagrangian's gradients in x and s with these bound multipliers."""
         bound = self.Bt @ bound_multipliers
-        r_x = pt.grad + pt.JE.T @ pt.yE + pt.JI.T @ pt.yI - bound[: self.n]
+        r_x = pt.grad + pt.JEt @ pt.yE + pt.JIt @ pt.yI - bound[: self.n]
         r_s = -pt.yI - bound[self.n:]
         return r_x, r_s
 
@@ -605,7 +642,7 @@ class _Factorised:
         nlp, n = self.nlp, self.nlp.n
         rb_x, rb_s = nlp._lagrangian_gradient(pt, targets / pt.dist)
         cE, cI = pt.g[nlp.E] - nlp.bE, pt.g[nlp.I] - pt.s
-        sol = self.solver.solve(np.concatenate([-rb_x - pt.JI.T @ (self.D * cI + rb_s), -cE]))
+        sol = self.solver.solve(np.concatenate([-rb_x - pt.JIt @ (self.D * cI + rb_s), -cE]))
         dx, dyE = sol[:n], sol[n:]
         ds = pt.JI @ dx + cI
         dyI = self.D * ds + rb_s

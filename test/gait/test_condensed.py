@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from bipgait_ros.gait.ipm import (MAX_ITER, SUCCESS, CondensedIPM, IpmOptions, _inertia, _LdlSolver,
-                                  _NullSpace)
+                                  _NullSpace, _RowBlock)
 from bipgait_ros.gait.nlp import GaitOptions
 from bipgait_ros.gait.pipeline import WARM_SETTINGS
 from bipgait_ros.gait.solve import SCREENING, Budget, CondensedSolver, SolveCancelled
@@ -52,6 +52,25 @@ def test_null_space_solver_solves_the_saddle_point_system_and_tells_its_inertia(
     assert np.allclose(_LdlSolver(factor, pivots).solve(rhs), np.linalg.solve(k, rhs), rtol=1e-9, atol=1e-12)
     assert space.factorised(-b @ b.T - np.eye(8)) is None
     assert _NullSpace.of(np.vstack([a, a[0]])) is None  # rank deficient: to the LDL path
+
+
+def test_the_grouped_gram_product_is_the_sparse_one():
+    """J_I^T D J_I by groups of rows with the same columns equals the sparse product, for
+    rows of mixed widths and a row selection (the inequality rows of a Jacobian)."""
+    rng = np.random.default_rng(7)
+    dense = np.zeros((40, 12))
+    for row in range(40):
+        start, width = rng.integers(0, 8), rng.choice([1, 3, 4])  # repeated supports, some alone
+        dense[row, start:start + width] = rng.normal(size=min(width, 12 - start))
+    dense[5] = 0.0  # a row with no entries
+    matrix = ca.sparsify(ca.DM(dense))
+    sparsity, values = matrix.sparsity(), np.array(matrix.nonzeros())
+    rows = np.flatnonzero(rng.uniform(size=40) < 0.7)
+    block = _RowBlock(sparsity, rows)
+    weights = rng.uniform(0.1, 10.0, len(rows))
+    j = dense[rows]
+    np.testing.assert_allclose(block.gram(values, weights), j.T @ np.diag(weights) @ j, rtol=1e-13, atol=1e-13)
+    assert len({batch[0].shape[2] for batch in block._batches}) > 1  # groups of several widths
 
 
 def hs071() -> CondensedIPM:
