@@ -77,8 +77,8 @@ def main() -> int:
             if kind != "transition" and mode != "carried":
                 continue  # starts and stops carry none either way
             problem = make[kind](solvers[name], a, b)
-            if mode == "none":
-                problem = dataclasses.replace(problem, multipliers=None)
+            if mode == "none":  # as before: A's step, then B's step, both under the cold settings
+                problem = dataclasses.replace(problem, multipliers=None, fallbacks=problem.fallbacks[-1:])
             problem.solver  # its set-up is not the solve's
             started = time.perf_counter()
             try:

@@ -441,9 +441,12 @@ def transition_problem(solvers: StepSolvers, a: GaitResult, b: GaitResult) -> St
     entry, exit_ = (BoundaryState.at_start(r.cycle, r.cycle.step_length) for r in (a, b))
     p = boundary_parameters(entry.l_rear, exit_.l_rear, entry.triple(), exit_.triple())
     guess_a, guess_b = (_cycle_guess(solvers.nlp(BOUNDED_STEP), _cycle_parts(solvers, r)) for r in (a, b))
+    multipliers = _cycle_multipliers(solvers, BOUNDED_STEP, a)
+    # if the primal-dual start fails, the starts used before it (the steps alone), so that
+    # no transition solved before is lost
+    fallbacks = [(guess_a, "gait A's step", None)] * (multipliers is not None) + [(guess_b, "gait B's step", None)]
     return StepProblem("transition", a.cycle.speed, b.cycle.speed, solvers, BOUNDED_STEP, p, guess_a,
-                       "gait A's step", _cycle_multipliers(solvers, BOUNDED_STEP, a),
-                       [(guess_b, "gait B's step", None)])
+                       "gait A's step", multipliers, fallbacks)
 
 
 def start_problem(solvers: StepSolvers, b: GaitResult) -> StepProblem:

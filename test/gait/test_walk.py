@@ -93,6 +93,8 @@ def test_cycle_multipliers_are_carried_to_the_same_rows_of_a_step(solved):
     assert carried_x[bounded.slices["t_ss"]] == lam_x[cycle.slices["t_ss"]]
     np.testing.assert_array_equal(carried_x[bounded.n_w:], lam_x[cycle.n_w:])
     assert "with its cycle's multipliers" in tr.solution.initial_guess
+    # should that start fail: the steps alone, as before
+    assert [(origin, m) for _, origin, m in problem.fallbacks] == [("gait A's step", None), ("gait B's step", None)]
 
 
 def test_walk_of_cycle_transition_cycle_is_continuous_at_every_junction(solved):
