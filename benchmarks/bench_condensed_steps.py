@@ -4,16 +4,17 @@ neighbouring atlas speeds (0.1 m/s apart, up and down) and start and stop steps,
 its own guess (steps.py), verified on the 1 kHz grid with its junctions.
 
 Not a test. The cycles come from the packaged seed table; the solvers share the cycle
-solver and take turns at going first. ``--multipliers carried,none``: a transition starts
-from gait A's step with A's cycle multipliers carried to its rows (multipliers.py, what
-the planner does), or from the step alone under the cold settings (before 2026-12-18's
-fifth session); starts and stops have no carried multipliers. Per step: wall time of the
+solver and take turns at going first. ``--transition-start planner,before``: a transition
+starts as the planner starts it (steps.transition_problem: gait A's step, its single
+support towards B's, with A's cycle multipliers carried to its rows, multipliers.py), or
+as before 2026-12-18's fifth session (gait A's step, then B's, under the cold settings);
+starts and stops are the same either way. Per step: wall time of the
 solve with its verification, IPOPT's or the method's iterations, J, and whether the
 method handed over to IPOPT (its report's message).
 
     .venv/bin/python benchmarks/bench_condensed_steps.py --out benchmarks/results/condensed_steps.json
     .venv/bin/python benchmarks/bench_condensed_steps.py --speeds 0.4,0.5,0.6 --starts ""
-    .venv/bin/python benchmarks/bench_condensed_steps.py --solvers condensed --multipliers carried,none --starts ""
+    .venv/bin/python benchmarks/bench_condensed_steps.py --transition-start planner,before --starts ""
 """
 from __future__ import annotations
 
@@ -36,7 +37,7 @@ def main() -> int:
                     help="speeds of the start and stop steps (default 0.4: into and from 0.8 and 1.2 m/s neither "
                     "solver finds a verified one; walks start and stop through 0.4)")
     ap.add_argument("--solvers", default="ipopt,condensed", help="some of ipopt,condensed")
-    ap.add_argument("--multipliers", default="carried", help="some of carried,none (transitions' starts)")
+    ap.add_argument("--transition-start", default="planner", help="some of planner,before (see above)")
     ap.add_argument("--out", help="write the results as JSON here")
     args = ap.parse_args()
 
@@ -60,8 +61,8 @@ def main() -> int:
     names = args.solvers.split(",")
     solvers = {name: StepSolvers(robot, cycle.options, cycle=cycle, step_solver=cls)
                for name, cls in (("ipopt", GaitSolver), ("condensed", CondensedSolver)) if name in names}
-    variants = [(name, mode) for mode in args.multipliers.split(",") for name in names]
-    labels = [name if mode == "carried" else f"{name}, no multipliers" for name, mode in variants]
+    variants = [(name, mode) for mode in args.transition_start.split(",") for name in names]
+    labels = [name if mode == "planner" else f"{name}, as before" for name, mode in variants]
     problems = []
     for a, b in zip(speeds, speeds[1:]):
         problems += [("transition", a, b), ("transition", b, a)]
@@ -74,11 +75,12 @@ def main() -> int:
         row = {"kind": kind, "from": 0.0 if kind == "start" else a, "to": 0.0 if kind == "stop" else b}
         turn = i % len(variants)
         for (name, mode), label in list(zip(variants, labels))[turn:] + list(zip(variants, labels))[:turn]:
-            if kind != "transition" and mode != "carried":
-                continue  # starts and stops carry none either way
+            if kind != "transition" and mode != "planner":
+                continue  # starts and stops are the same either way
             problem = make[kind](solvers[name], a, b)
-            if mode == "none":  # as before: A's step, then B's step, both under the cold settings
-                problem = dataclasses.replace(problem, multipliers=None, fallbacks=problem.fallbacks[-1:])
+            if mode == "before":  # A's step, then B's step (the planner's fallbacks), cold settings
+                problem = dataclasses.replace(problem, w0=problem.fallbacks[0][0], origin=problem.fallbacks[0][1],
+                                              multipliers=None, fallbacks=problem.fallbacks[1:])
             problem.solver  # its set-up is not the solve's
             started = time.perf_counter()
             try:

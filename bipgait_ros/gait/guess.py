@@ -39,7 +39,8 @@ def _num(x) -> np.ndarray:
     return np.array(ca.DM(x), dtype=float).ravel()
 
 
-def _smooth(s):
+def smoothstep(s):
+    """0 at s = 0, 1 at s = 1, flat at both."""
     return 3.0 * s**2 - 2.0 * s**3
 
 
@@ -78,14 +79,14 @@ def initial_guess(nlp: GaitNLP, speed: float, shape: GuessShape = GuessShape()) 
         return tuple(float(a) for a in kin.leg_ik(hip_point, ankle_point))
 
     def ds_coords(tau):
-        s = _smooth(tau)
+        s = smoothstep(tau)
         q6 = q6i * (1.0 - s)
         q9 = q9m * s
         q4, q5 = legs(hip(tau * t_ds), _num(kin.ankle_from_heel(front_heel, q6)))
         return np.array([np.pi / 2, q4, q5, q6, q9])
 
     def ss_coords(tau):
-        s = _smooth(tau)
+        s = smoothstep(tau)
         h = hip(t_ds + tau * t_ss)
         q4, q5 = legs(h, stance_ankle)
         swing_ankle = rear_ankle_m + (swing_ankle_f - rear_ankle_m) * s

@@ -34,6 +34,7 @@ import casadi as ca
 import numpy as np
 
 from bipgait_ros.gait.cycle import GaitCycle
+from bipgait_ros.gait.guess import smoothstep
 from bipgait_ros.gait.multipliers import carried_multipliers
 from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, STOP_STEP, GaitNLP, GaitOptions, StepKind, boundary_parameters
 from bipgait_ros.gait.phases import Phases
@@ -272,6 +273,21 @@ def _cycle_guess(nlp: GaitNLP, c: dict) -> np.ndarray:
     return w
 
 
+def _single_support_towards(nlp: GaitNLP, w_a: np.ndarray, w_b: np.ndarray) -> np.ndarray:
+    """Gait A's step (``w_a``) with its single support's interior knots moved from A's, at
+    lift-off, to gait B's (``w_b``), at heel strike, along a smoothstep in the knots'
+    normalised time. A transition's single support ends in B's state: with A's knots
+    alone the spline bends into a motion whose criterion was 4-30x the optimum's in six
+    transitions (0.4 -> 0.5 to 1.0 -> 0.9 m/s), blended 1.1-2.7x (docs/WALKING.md)."""
+    w = np.array(w_a, dtype=float)
+    sl, n_knots = nlp.slices["ss_knots"], nlp.spline_ss.n_knots
+    s = smoothstep(np.arange(1, n_knots - 1) / (n_knots - 1))[:, None]
+    # knots are stored coordinate-fastest: one row per interior knot
+    knots_a, knots_b = (np.asarray(v[sl], dtype=float).reshape(n_knots - 2, -1) for v in (w_a, w_b))
+    w[sl] = ((1.0 - s) * knots_a + s * knots_b).ravel()
+    return w
+
+
 def _hermite(start, end, duration: float, t):
     """Cubic Hermite value and rate at times t from (value, rate) ``start`` to ``end``."""
     s = np.asarray(t, dtype=float) / duration
@@ -440,13 +456,14 @@ def transition_problem(solvers: StepSolvers, a: GaitResult, b: GaitResult) -> St
     """From gait A's end state to gait B's start state (l_s = l_B)."""
     entry, exit_ = (BoundaryState.at_start(r.cycle, r.cycle.step_length) for r in (a, b))
     p = boundary_parameters(entry.l_rear, exit_.l_rear, entry.triple(), exit_.triple())
-    guess_a, guess_b = (_cycle_guess(solvers.nlp(BOUNDED_STEP), _cycle_parts(solvers, r)) for r in (a, b))
-    multipliers = _cycle_multipliers(solvers, BOUNDED_STEP, a)
-    # if the primal-dual start fails, the starts used before it (the steps alone), so that
-    # no transition solved before is lost
-    fallbacks = [(guess_a, "gait A's step", None)] * (multipliers is not None) + [(guess_b, "gait B's step", None)]
-    return StepProblem("transition", a.cycle.speed, b.cycle.speed, solvers, BOUNDED_STEP, p, guess_a,
-                       "gait A's step", multipliers, fallbacks)
+    nlp = solvers.nlp(BOUNDED_STEP)
+    guess_a, guess_b = (_cycle_guess(nlp, _cycle_parts(solvers, r)) for r in (a, b))
+    # if this start fails, the ones used before it (the steps alone), so that no transition
+    # solved before is lost
+    return StepProblem("transition", a.cycle.speed, b.cycle.speed, solvers, BOUNDED_STEP, p,
+                       _single_support_towards(nlp, guess_a, guess_b), "gait A's step, its single support towards B's",
+                       _cycle_multipliers(solvers, BOUNDED_STEP, a),
+                       [(guess_a, "gait A's step", None), (guess_b, "gait B's step", None)])
 
 
 def start_problem(solvers: StepSolvers, b: GaitResult) -> StepProblem:

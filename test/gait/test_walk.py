@@ -93,6 +93,20 @@ def test_cycle_multipliers_are_carried_to_the_same_rows_of_a_step(solved):
     assert carried_x[bounded.slices["t_ss"]] == lam_x[cycle.slices["t_ss"]]
     np.testing.assert_array_equal(carried_x[bounded.n_w:], lam_x[cycle.n_w:])
     assert "with its cycle's multipliers" in tr.solution.initial_guess
+    # the start: A's step with its single support's knots moving from A's towards B's,
+    # a motion nearer the optimum's than A's step bent to end in B's state
+    w_a, w_b = problem.fallbacks[0][0], problem.fallbacks[1][0]
+    sl, n_knots = bounded.slices["ss_knots"], bounded.spline_ss.n_knots
+    outside = np.r_[0:sl.start, sl.stop:bounded.n_w]
+    assert np.array_equal(problem.w0[outside], w_a[outside])
+    knots, knots_a, knots_b = (w[sl].reshape(n_knots - 2, -1) for w in (problem.w0, w_a, w_b))
+    apart = np.abs(knots_b - knots_a) > 1e-3
+    share = np.where(apart, (knots - knots_a) / np.where(apart, knots_b - knots_a, 1.0), np.nan)
+    per_knot = np.nanmean(share, axis=1)  # one share per knot, for every coordinate
+    assert np.allclose(share[apart], np.broadcast_to(per_knot[:, None], share.shape)[apart], atol=1e-9)
+    assert 0.0 < per_knot[0] < 0.5 < per_knot[-1] < 1.0 and np.all(np.diff(per_knot) > 0.0)
+    criterion = [float(bounded.criteria(bounded.lift(w, problem.p), problem.p)[0]) for w in (problem.w0, w_a)]
+    assert criterion[0] < 0.5 * criterion[1]
     # should that start fail: the steps alone, as before
     assert [(origin, m) for _, origin, m in problem.fallbacks] == [("gait A's step", None), ("gait B's step", None)]
 
