@@ -200,8 +200,8 @@ class StepSolvers:
     (a few seconds each; the first build on a machine compiles their blocks).
     ``step_solver``: the class solving the non-periodic steps: the condensed
     interior-point method with IPOPT after it (solve.CondensedSolver: the 28 transitions
-    between neighbouring atlas speeds, from gait A's step with its cycle's multipliers,
-    in a median 0.39 s against IPOPT's 0.73 s, the same optima; docs/WALKING.md), or
+    between neighbouring atlas speeds, from transition_problem's start, in a median
+    0.33 s against IPOPT's 0.74 s, the same optima; docs/WALKING.md), or
     IPOPT alone (GaitSolver). Cycles are IPOPT's (screened
     warm starts, cold guesses)."""
 
@@ -259,7 +259,7 @@ CARRIED_START = WARM_SETTINGS_ALT
 """How a step starts from a guess with carried multipliers: IPOPT's warm start with
 pushes of 1e-4. Over the 28 transitions between neighbouring atlas speeds (condensed
 method) 1e-4 took a median 28.5 iterations, at most 0.78 s; 1e-6 30, at most 2.0 s
-(docs/WALKING.md, "Transitions from gait A's multipliers")."""
+(docs/WALKING.md, "A transition's start")."""
 
 
 def _cycle_guess(nlp: GaitNLP, c: dict) -> np.ndarray:

@@ -241,8 +241,8 @@ class WalkPlanner:
             return step
         if warm is None and kind != "transition":
             # Start and stop steps also start from the step of the same kind nearest in
-            # speeds (their own guesses are poor). Transitions do not: from gait A's step
-            # and its cycle's multipliers 0.4 -> 0.5 m/s takes 34 iterations, warm from the
+            # speeds (their own guesses are poor). Transitions do not: from their own start
+            # (transition_problem) 0.4 -> 0.5 m/s takes 34 iterations, warm from the
             # 0.5 -> 0.6 optimum and its multipliers it found none in 400 (docs/WALKING.md).
             same = [s for k, s in self.transitions.items() if k[0] == kind]
             near = min(same, key=lambda s: abs(s.from_speed - a) + abs(s.to_speed - b)) if same else None
