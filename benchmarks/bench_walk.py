@@ -91,9 +91,11 @@ def bench(speed: float, repeats: int) -> dict:
         neighbour = dataclasses.replace(problem, w0=source.solution.z[: problem.nlp.n_w], fallbacks=[], multipliers=None,
                                         origin=f"the {b} -> {c} m/s transition's optimum (no multipliers)")
         out = {"transition": [a, b], "warm_from": [b, c],
-               "gait A's step with its cycle's multipliers (the planner's start)": timed(lambda: solve_problem(problem)),
+               "the planner's start (A's step, its single support towards B's, A's multipliers)":
+                   timed(lambda: solve_problem(problem)),
                "gait A's step alone (cold settings)":
-                   timed(lambda: solve_problem(dataclasses.replace(problem, multipliers=None, fallbacks=[]))),
+                   timed(lambda: solve_problem(dataclasses.replace(problem, w0=problem.fallbacks[0][0], multipliers=None,
+                                                                   fallbacks=[]))),
                "warm (neighbour's optimum and multipliers, IPOPT warm-start settings)":
                    timed(lambda: solve_problem(problem, source.solution)),
                "neighbour's optimum as the guess (cold settings)": timed(lambda: solve_problem(neighbour))}
