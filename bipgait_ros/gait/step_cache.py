@@ -110,6 +110,26 @@ class StepStore:
         return out
 
 
+    def of_another_robot(self, key: StepKey, nlp: GaitNLP) -> list[tuple[Path, GaitSolution]]:
+        """The stored steps of ``key``'s kind and speeds made for another robot file with
+        the same options (so the same NLP): starts for a robot file changed by its users,
+        which has none of its own (as seeds.find_seed_table falls back to another robot
+        file's table). Its own record is read with its own key; unusable files are skipped."""
+        out = []
+        dirs = ([self.directory] if self.directory is not None else []) + list(self.packaged)
+        pattern = f"step_{key.kind}_v{key.from_mm:04d}_v{key.to_mm:04d}mmps_*.npz"
+        for path in sorted(p for d in dirs if d.is_dir() for p in d.glob(pattern)):
+            try:
+                with np.load(path, allow_pickle=False) as data:
+                    other = StepKey(**json.loads(str(data["meta"]))["key"])
+                if other.model_sha256 == key.model_sha256 or other.options_sha256 != key.options_sha256:
+                    continue
+                out.append((path, read_step(path, other, nlp)))
+            except (StepCacheError, OSError, ValueError, KeyError, TypeError):
+                continue
+        return out
+
+
 def read_step(path: Path, key: StepKey, nlp: GaitNLP) -> GaitSolution:
     """A stored step's solution, checked against its key and the NLP's sizes."""
     try:

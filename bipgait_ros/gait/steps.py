@@ -461,7 +461,8 @@ def transition_problem(solvers: StepSolvers, a: GaitResult, b: GaitResult) -> St
     # if this start fails, the ones used before it (the steps alone), so that no transition
     # solved before is lost
     return StepProblem("transition", a.cycle.speed, b.cycle.speed, solvers, BOUNDED_STEP, p,
-                       _single_support_towards(nlp, guess_a, guess_b), "gait A's step, its single support towards B's",
+                       _single_support_towards(nlp, guess_a, guess_b),
+                       "gait A's step, its single support towards B's, with A's cycle multipliers",
                        _cycle_multipliers(solvers, BOUNDED_STEP, a),
                        [(guess_a, "gait A's step", None), (guess_b, "gait B's step", None)])
 
@@ -520,7 +521,7 @@ def solve_problem(problem: StepProblem, warm: GaitSolution | None = None, on_pro
         starts = [(w0, f"warm start from {warm.notes.get('label', warm.initial_guess)}", (warm.lam_x, warm.lam_g),
                    WARM_PRIMAL_DUAL)]
     else:
-        starts = [(w, origin + (" with its cycle's multipliers" if mult is not None else ""), mult, CARRIED_START)
+        starts = [(w, origin, mult, CARRIED_START)
                   for w, origin, mult in [(problem.w0, problem.origin, problem.multipliers), *problem.fallbacks]]
     failures = []
     for w0, origin, multipliers, settings in starts:

@@ -239,7 +239,18 @@ class WalkPlanner:
             self.log(f"{problem.label}: stored step")
             self.transitions[key] = step
             return step
-        if warm is None and kind != "transition":
+        foreign = self.store.of_another_robot(self.store_key(kind, a, b), problem.nlp) \
+            if warm is None and kind != "transition" else []
+        if foreign:
+            # A robot file changed by its users: the same step of another robot file (the
+            # packaged one) with its multipliers. Trunk 72 kg / ankle 150 N m: the start into
+            # 0.4 m/s in 22 / 18 iterations, where its own guess failed after 765; the stop
+            # from 0.4 in 65 / 106 against 283 / 468 (docs/WALKING.md).
+            solution = foreign[0][1]
+            problem.fallbacks.insert(0, (problem.w0, problem.origin, problem.multipliers))
+            problem.w0, problem.multipliers = problem.nlp.within_bounds(solution.z), (solution.lam_x, solution.lam_g)
+            problem.origin = f"the {problem.label} of another robot file ({foreign[0][0].name})"
+        elif warm is None and kind != "transition":
             # Start and stop steps also start from the step of the same kind nearest in
             # speeds (their own guesses are poor). Transitions do not: from their own start
             # (transition_problem) 0.4 -> 0.5 m/s takes 34 iterations, warm from the

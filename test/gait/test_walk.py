@@ -11,18 +11,20 @@ import math
 import casadi as ca
 import numpy as np
 import pytest
+import yaml
 
 from bipgait_ros.gait.nlp import BOUNDED_STEP, CYCLE_STEP, FAMILIES, STOP_STEP, GaitNLP
 from bipgait_ros.gait.pipeline import GaitFailure
 from bipgait_ros.gait.phases import Phases
-from bipgait_ros.gait.step_cache import StepStore, packaged_step_dir
+from bipgait_ros.gait.step_cache import StepStore, packaged_step_dir, step_key
 from bipgait_ros.gait.multipliers import carried_multipliers
-from bipgait_ros.gait.steps import BoundaryState, Step, rest_stance, transition_problem
+from bipgait_ros.gait.steps import BoundaryState, Step, StepSolvers, rest_stance, transition_problem
 from bipgait_ros.gait.transitions import SWAP
 from bipgait_ros.gait.verify import TOLERANCES
 from bipgait_ros.gait.walk import JUNCTION_FAMILIES, Walk, WalkError, WalkPlanner, parse_plan
 from bipgait_ros.model.dynamics import BipedDynamics
 from bipgait_ros.model.robot import load_robot
+from bipgait_ros.service.settings import packaged_robot_file
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +94,7 @@ def test_cycle_multipliers_are_carried_to_the_same_rows_of_a_step(solved):
     # the bounds of the unknowns both have: durations, (m)'s posture, knots, control points
     assert carried_x[bounded.slices["t_ss"]] == lam_x[cycle.slices["t_ss"]]
     np.testing.assert_array_equal(carried_x[bounded.n_w:], lam_x[cycle.n_w:])
-    assert "with its cycle's multipliers" in tr.solution.initial_guess
+    assert "with A's cycle multipliers" in tr.solution.initial_guess
     # the start: A's step with its single support's knots moving from A's towards B's,
     # a motion nearer the optimum's than A's step bent to end in B's state
     w_a, w_b = problem.fallbacks[0][0], problem.fallbacks[1][0]
@@ -215,6 +217,37 @@ def test_packaged_start_and_stop_steps_are_served_without_a_solve(stored_walk):
     for step in (stored_walk.steps[0], stored_walk.steps[-1]):
         assert step.solution.notes["stored"].startswith(packaged), step.kind
         assert step.verification["passed"], step.verification["failures"]
+
+
+def test_a_changed_robot_file_starts_and_stops_from_the_packaged_robots_steps(solved, tmp_path):
+    """Ankle torques limited to 150 N m (the packaged 0.4 m/s gait uses 158): no stored
+    steps of its own. The start into 0.4 m/s from its own guess failed (765 iterations);
+    from the packaged robot's start with its multipliers it took 18 (2026-12-18), the stop
+    106 against 468. Both verified for this robot, and named for where they started."""
+    data = yaml.safe_load(packaged_robot_file().read_text())
+    data["limits"]["torque"]["ankle"] = 150.0
+    path = tmp_path / "weaker_ankles.yaml"
+    path.write_text(yaml.safe_dump(data))
+    robot = load_robot(path)
+    planner = WalkPlanner(StepSolvers(robot, solved[0].options), store=StepStore(tmp_path / "steps"))
+    for step in (planner.start(0.4), planner.stop(0.4)):
+        assert step.verification["passed"], step.verification["failures"]
+        assert "of another robot file" in step.solution.initial_guess, step.solution.initial_guess
+        assert step.solution.report.iterations < 200, step.solution.report.iterations
+        assert np.abs(step.u[:, [2, 5]]).max() <= 150.0 + 1e-6  # u6, u9: the ankles (MODEL.md)
+    # only another robot file's steps of the same options are such starts
+    nlp = planner.solvers.nlp(BOUNDED_STEP)
+    packaged_sha = load_robot().source_sha256
+    packaged_only = StepStore(None)
+    assert packaged_only.of_another_robot(step_key("start", 0.0, 0.4, packaged_sha, nlp.options), nlp) == []
+    other_options = dataclasses.replace(nlp.options, clearance_height=0.03)
+    assert packaged_only.of_another_robot(step_key("start", 0.0, 0.4, robot.source_sha256, other_options), nlp) == []
+    assert len(packaged_only.of_another_robot(step_key("start", 0.0, 0.4, robot.source_sha256, nlp.options), nlp)) == 1
+    # its own now: stored under this robot file, served without a solve
+    again = WalkPlanner(StepSolvers(robot, solved[0].options, cycle=planner.solvers.cycle),
+                        store=StepStore(tmp_path / "steps"))
+    again.cycles.update(planner.cycles)
+    assert again.start(0.4).solution.notes["stored"].startswith(str(tmp_path / "steps"))
 
 
 def test_a_walk_from_rest_to_rest_is_continuous_and_obeys_the_equations_of_motion(stored_walk, solved):
