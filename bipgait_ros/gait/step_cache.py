@@ -114,19 +114,31 @@ class StepStore:
         """The stored steps of ``key``'s kind and speeds made for another robot file with
         the same options (so the same NLP): starts for a robot file changed by its users,
         which has none of its own (as seeds.find_seed_table falls back to another robot
-        file's table). Its own record is read with its own key; unusable files are skipped."""
+        file's table). Each is read with its own key; unusable files are skipped."""
         out = []
+        for path, other in self._of_other_robots(key):
+            try:
+                out.append((path, read_step(path, other, nlp)))
+            except StepCacheError:
+                continue
+        return out
+
+    def has_another_robots(self, key: StepKey) -> bool:
+        """Whether :meth:`of_another_robot` may find one (its files' keys read, not their arrays)."""
+        return bool(self._of_other_robots(key))
+
+    def _of_other_robots(self, key: StepKey) -> list[tuple[Path, StepKey]]:
         dirs = ([self.directory] if self.directory is not None else []) + list(self.packaged)
         pattern = f"step_{key.kind}_v{key.from_mm:04d}_v{key.to_mm:04d}mmps_*.npz"
+        out = []
         for path in sorted(p for d in dirs if d.is_dir() for p in d.glob(pattern)):
             try:
                 with np.load(path, allow_pickle=False) as data:
                     other = StepKey(**json.loads(str(data["meta"]))["key"])
-                if other.model_sha256 == key.model_sha256 or other.options_sha256 != key.options_sha256:
-                    continue
-                out.append((path, read_step(path, other, nlp)))
-            except (StepCacheError, OSError, ValueError, KeyError, TypeError):
+            except (OSError, ValueError, KeyError, TypeError):
                 continue
+            if other.model_sha256 != key.model_sha256 and other.options_sha256 == key.options_sha256:
+                out.append((path, other))
         return out
 
 

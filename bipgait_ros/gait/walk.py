@@ -325,13 +325,20 @@ class WalkPlanner:
     def _speeds_to_try(self, kind: str, top: float) -> list[float]:
         """Grid speeds from ``top`` down to min_speed for a start into or a stop from them:
         those whose step is at hand first (a stop from 0.8 m/s through the packaged 0.4
-        m/s stop takes transitions of seconds, not a stop solve of a minute), fastest first."""
+        m/s stop takes transitions of seconds, not a stop solve of a minute), then those
+        whose step another robot file with these options has (a changed robot file's
+        start from the packaged one's: a second, where its own guess fails after a
+        minute), fastest first."""
         speeds, v = [], top
         while v >= self.min_speed - 1e-9:
             speeds.append(v)
             v = _grid(v - self.resolution, self.resolution)
         ends = {"start": lambda v: (0.0, v), "stop": lambda v: (v, 0.0)}[kind]
-        return sorted(speeds, key=lambda v: not self.available(kind, *ends(v)))
+        return sorted(speeds, key=lambda v: (not self.available(kind, *ends(v)), not self.of_another_robot(kind, *ends(v))))
+
+    def of_another_robot(self, kind: str, a: float, b: float) -> bool:
+        """Whether another robot file with these options has this step stored (a start for it)."""
+        return self.store.has_another_robots(self.store_key(kind, a, b))
 
     def route(self, a: float, b: float) -> list[Step]:
         """The steps from cycle speed a to b, either of them 0 for rest: a start, a stop,

@@ -373,12 +373,15 @@ class _RoutePlanner(WalkPlanner):
     starts reach at most 0.5 m/s, stops leave from at most 0.6 m/s; ``at_hand`` steps
     need no solve."""
 
-    def __init__(self, at_hand=()):
+    def __init__(self, at_hand=(), of_another_robot=()):
         super().__init__(solvers=None, max_speed_change=0.4)
-        self.at_hand = set(at_hand)
+        self.at_hand, self.another_robots = set(at_hand), set(of_another_robot)
 
     def available(self, kind, a, b):
         return (kind, a, b) in self.at_hand
+
+    def of_another_robot(self, kind, a, b):
+        return (kind, a, b) in self.another_robots
 
     def transition(self, a, b):
         if abs(b - a) > 0.2 + 1e-9:
@@ -411,6 +414,9 @@ def test_large_speed_changes_are_chained_through_intermediate_speeds():
     planner = _RoutePlanner(at_hand=[("stop", 0.4, 0.0), ("start", 0.0, 0.4)])
     assert planner.stop_from(0.8)[-1] == ("stop", 0.4, 0.0) and planner.start_to(1.0)[0] == ("start", 0.0, 0.4)
     assert planner.stop_from(0.3)[-1] == ("stop", 0.3, 0.0)  # nothing at hand at or below 0.3 m/s
+    # then one another robot file has (a changed robot file's start from the packaged one's)
+    planner = _RoutePlanner(at_hand=[("stop", 0.2, 0.0)], of_another_robot=[("stop", 0.4, 0.0), ("start", 0.0, 0.3)])
+    assert planner.stop_from(0.8)[-1] == ("stop", 0.2, 0.0) and planner.start_to(1.0)[0] == ("start", 0.0, 0.3)
     # grid steps at hand are preferred to one transition that needs a solve
     planner = _RoutePlanner(at_hand=[("transition", 0.4, 0.5), ("transition", 0.5, 0.6)])
     assert planner.bridge(0.4, 0.6) == [("transition", 0.4, 0.5), ("transition", 0.5, 0.6)]
