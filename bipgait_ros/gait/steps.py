@@ -257,9 +257,10 @@ def _cycle_multipliers(solvers: StepSolvers, kind: StepKind, result: GaitResult)
 
 CARRIED_START = WARM_SETTINGS_ALT
 """How a step starts from a guess with carried multipliers: IPOPT's warm start with
-pushes of 1e-4. Over the 28 transitions between neighbouring atlas speeds (condensed
-method) 1e-4 took a median 28.5 iterations, at most 0.78 s; 1e-6 30, at most 2.0 s
-(docs/WALKING.md, "A transition's start")."""
+pushes of 1e-4. Over the 28 transitions between neighbouring atlas speeds from gait
+A's step (condensed method, before the single support's blend) 1e-4 took a median 28.5
+iterations, at most 0.78 s; 1e-6 30, at most 2.0 s (docs/WALKING.md, "A transition's
+start")."""
 
 
 def _cycle_guess(nlp: GaitNLP, c: dict) -> np.ndarray:

@@ -334,7 +334,8 @@ class WalkPlanner:
             speeds.append(v)
             v = _grid(v - self.resolution, self.resolution)
         ends = {"start": lambda v: (0.0, v), "stop": lambda v: (v, 0.0)}[kind]
-        return sorted(speeds, key=lambda v: (not self.available(kind, *ends(v)), not self.of_another_robot(kind, *ends(v))))
+        return sorted(speeds, key=lambda v: (not self.available(kind, *ends(v)),
+                                             not self.of_another_robot(kind, *ends(v))))
 
     def of_another_robot(self, kind: str, a: float, b: float) -> bool:
         """Whether another robot file with these options has this step stored (a start for it)."""
