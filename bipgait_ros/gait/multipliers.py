@@ -1,13 +1,13 @@
 """IPOPT's multipliers carried from an optimum of one kind of step to another kind's NLP.
 
-A transition or stop step starts from gait A's step (steps.py): at that guess most of its
-rows are the cycle's own path constraints at the same instants, so the cycle optimum's
-multipliers are a primal-dual start for the step, where the step's own guess had none
-and IPOPT (or the condensed method) began from the cold settings. Over the 28
+A transition starts from gait A's step (steps.py): at that guess most of its rows are
+the cycle's own path constraints at the same instants, so the cycle optimum's
+multipliers are a primal-dual start for the step, where the guess alone had none and
+IPOPT (or the condensed method) began from the cold settings. Over the 28
 transitions between neighbouring atlas speeds, from A's step, the condensed method's
 median went from 50.5 to 28.5 iterations and from 0.71 to 0.39 s, IPOPT's from 1.14 to
-0.73 s (with the single support moved towards B's as well, steps.py: 0.33 s; docs/WALKING.md,
-"A transition's start"). Stop steps gained nothing and keep their cold start.
+0.73 s (with the single support moved towards B's as well, steps.py: 0.33 s;
+docs/WALKING.md, "A transition's start"). Stop steps gained nothing and keep their cold start.
 
 Rows are matched by what they are (``GaitNLP.row_identities``): a path
 constraint by the instant (phase and normalised time) and the outputs it reads, a row
