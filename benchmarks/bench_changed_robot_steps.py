@@ -14,12 +14,13 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import os
 import platform
 import sys
 import tempfile
 import time
+
+from results_file import write_results
 
 
 def main() -> int:
@@ -67,10 +68,7 @@ def main() -> int:
     meta = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
             "machine": f"{platform.machine()}, {os.cpu_count()} cores", "vary": args.vary,
             "load_average_1min": {"start": load_start, "end": os.getloadavg()[0]}}
-    if args.out:
-        os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
-        with open(args.out, "w") as f:
-            json.dump({"meta": meta, "results": rows}, f, indent=2)
+    write_results(args.out, meta=meta, results=rows)
     return 0
 
 

@@ -28,6 +28,8 @@ import statistics
 import sys
 import time
 
+from results_file import write_results
+
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -117,10 +119,7 @@ def main() -> int:
     meta = {"date": datetime.date.today().isoformat(), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
             "python": platform.python_version(),
             "load_average_1min": {"start": load_start, "end": os.getloadavg()[0]}}
-    if args.out:
-        os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
-        with open(args.out, "w") as f:
-            json.dump({"meta": meta, "summary": summary, "results": rows}, f, indent=2)
+    write_results(args.out, meta=meta, summary=summary, results=rows)
     return 0
 
 

@@ -49,6 +49,8 @@ import subprocess
 import sys
 import time
 
+from results_file import write_results
+
 MODES = ("cold", "warm", "seed", "transition", "first")
 
 
@@ -198,10 +200,7 @@ def main() -> int:
     meta = {"date": datetime.date.today().isoformat(), "machine": f"{platform.machine()}, {os.cpu_count()} cores",
             "python": platform.python_version(), "repeats": args.repeats, "vary": args.vary,
             "load_average_1min": {"start": load_start, "end": os.getloadavg()[0]}}
-    if args.out:
-        os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
-        with open(args.out, "w") as f:
-            json.dump({"meta": meta, "results": results}, f, indent=2)
+    write_results(args.out, meta=meta, results=results)
     return 0
 
 

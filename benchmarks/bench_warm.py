@@ -28,11 +28,12 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import os
 import platform
 import sys
 import time
+
+from results_file import write_results
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -177,10 +178,7 @@ def main() -> int:
                 r["J_rel_best"] = (r["J"] - best) / best
         meta["load_average_1min"]["end"] = os.getloadavg()[0]
         meta["ended"] = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
-        if args.out:
-            os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
-            with open(args.out, "w") as f:
-                json.dump({"meta": meta, "results": rows}, f, indent=1)
+        write_results(args.out, indent=1, meta=meta, results=rows)
     return 0
 
 

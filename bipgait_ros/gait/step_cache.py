@@ -82,9 +82,11 @@ class StepStore:
         self.directory = Path(directory).expanduser() if directory is not None else None
         self.packaged = tuple(Path(p) for p in packaged)
 
+    def _dirs(self) -> list[Path]:
+        return ([self.directory] if self.directory is not None else []) + list(self.packaged)
+
     def paths(self, key: StepKey) -> list[Path]:
-        dirs = ([self.directory] if self.directory is not None else []) + list(self.packaged)
-        return [d / key.file_name for d in dirs if (d / key.file_name).is_file()]
+        return [d / key.file_name for d in self._dirs() if (d / key.file_name).is_file()]
 
     def save(self, key: StepKey, solution: GaitSolution) -> Path | None:
         """Write a solved step atomically into the writable directory (None if there is none)."""
@@ -109,7 +111,6 @@ class StepStore:
                 continue
         return out
 
-
     def of_another_robot(self, key: StepKey, nlp: GaitNLP) -> list[tuple[Path, GaitSolution]]:
         """The stored steps of ``key``'s kind and speeds made for another robot file with
         the same options (so the same NLP): starts for a robot file changed by its users,
@@ -128,10 +129,9 @@ class StepStore:
         return bool(self._of_other_robots(key))
 
     def _of_other_robots(self, key: StepKey) -> list[tuple[Path, StepKey]]:
-        dirs = ([self.directory] if self.directory is not None else []) + list(self.packaged)
         pattern = f"step_{key.kind}_v{key.from_mm:04d}_v{key.to_mm:04d}mmps_*.npz"
         out = []
-        for path in sorted(p for d in dirs if d.is_dir() for p in d.glob(pattern)):
+        for path in sorted(p for d in self._dirs() if d.is_dir() for p in d.glob(pattern)):
             try:
                 with np.load(path, allow_pickle=False) as data:
                     other = StepKey(**json.loads(str(data["meta"]))["key"])

@@ -444,6 +444,12 @@ class StepProblem:
     def label(self) -> str:
         return f"{self.kind} {self.from_speed:.3f} -> {self.to_speed:.3f} m/s"
 
+    def start_first(self, z, origin: str, multipliers: tuple | None = None) -> None:
+        """Start from ``z`` (another optimum's unknowns, clipped into the bounds) first; the
+        start the problem had becomes its first fallback."""
+        self.fallbacks.insert(0, (self.w0, self.origin, self.multipliers))
+        self.w0, self.origin, self.multipliers = self.nlp.within_bounds(z), origin, multipliers
+
     @property
     def nlp(self) -> GaitNLP:
         return self.solvers.nlp(self.step_kind)

@@ -239,33 +239,31 @@ class WalkPlanner:
             self.log(f"{problem.label}: stored step")
             self.transitions[key] = step
             return step
-        foreign = self.store.of_another_robot(self.store_key(kind, a, b), problem.nlp) \
-            if warm is None and kind != "transition" else []
-        if foreign:
-            # A robot file changed by its users: the same step of another robot file (the
-            # packaged one) with its multipliers. Trunk 72 kg / ankle 150 N m: the start into
-            # 0.4 m/s in 22 / 18 iterations, where its own guess failed after 765; the stop
-            # from 0.4 in 65 / 106 against 283 / 468 (docs/WALKING.md).
-            solution = foreign[0][1]
-            problem.fallbacks.insert(0, (problem.w0, problem.origin, problem.multipliers))
-            problem.w0, problem.multipliers = problem.nlp.within_bounds(solution.z), (solution.lam_x, solution.lam_g)
-            problem.origin = f"the {problem.label} of another robot file ({foreign[0][0].name})"
-        elif warm is None and kind != "transition":
-            # Start and stop steps also start from the step of the same kind nearest in
-            # speeds (their own guesses are poor). Transitions do not: from their own start
-            # (transition_problem) 0.4 -> 0.5 m/s takes 34 iterations, warm from the
-            # 0.5 -> 0.6 optimum and its multipliers it found none in 400 (docs/WALKING.md).
-            same = [s for k, s in self.transitions.items() if k[0] == kind]
-            near = min(same, key=lambda s: abs(s.from_speed - a) + abs(s.to_speed - b)) if same else None
-            warm = near.solution if near is not None else None
+        if warm is None and kind != "transition":
+            foreign = self.store.of_another_robot(self.store_key(kind, a, b), problem.nlp)
+            if foreign:
+                # A robot file changed by its users: the same step of another robot file (the
+                # packaged one) with its multipliers. Trunk 72 kg / ankle 150 N m: the start
+                # into 0.4 m/s in 22 / 18 iterations, where its own guess failed after 765;
+                # the stop from 0.4 in 65 / 106 against 283 / 468 (docs/WALKING.md).
+                path, solution = foreign[0]
+                problem.start_first(solution.z, f"the {problem.label} of another robot file ({path.name})",
+                                    (solution.lam_x, solution.lam_g))
+            else:
+                # Start and stop steps also start from the step of the same kind nearest in
+                # speeds (their own guesses are poor). Transitions do not: from their own
+                # start (transition_problem) 0.4 -> 0.5 m/s takes 34 iterations, warm from the
+                # 0.5 -> 0.6 optimum and its multipliers it found none in 400 (docs/WALKING.md).
+                same = [s for k, s in self.transitions.items() if k[0] == kind]
+                near = min(same, key=lambda s: abs(s.from_speed - a) + abs(s.to_speed - b)) if same else None
+                warm = near.solution if near is not None else None
         if warm is not None:
             # Another step's optimum is the first guess, without its multipliers (into the
             # polished table's 0.4 m/s cycle the start took 112 iterations from the previous
             # start's optimum, 200 with its multipliers, and was infeasible from its own
             # guess after 514); the problem's own guesses follow if it fails.
-            problem.fallbacks.insert(0, (problem.w0, problem.origin, problem.multipliers))
-            problem.w0, problem.multipliers = problem.nlp.within_bounds(warm.z), None
-            problem.origin = f"the optimum of {warm.notes.get('label') or warm.notes.get('stored', 'a stored step')}"
+            source = warm.notes.get("label") or warm.notes.get("stored", "a stored step")
+            problem.start_first(warm.z, f"the optimum of {source}")
         self.log(f"{problem.label} (from {problem.origin})")
         try:
             step = solve_problem(problem)
