@@ -149,6 +149,8 @@ class StructuredDerivatives:
                 "they run in CasADi's virtual machine, several times slower", compile_dir or default_compile_dir())
         blocks = dict(zip([b.name() for b in blocks + light],
                           (built + built_light) if self.compiled else blocks + light))
+        # the instants' outputs, compiled (GaitNLP.use_compiled_instants); none in the VM
+        self.value_blocks = {model: blocks["val_" + model] for model in dict.fromkeys(models)} if self.compiled else {}
 
         x, pm = ca.MX.sym("x", nlp.n_z), ca.MX.sym("p", nlp.n_p)
         mf, mg = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", big_e.size1())

@@ -18,7 +18,9 @@ block-diagonal factor counts the eigenvalues' signs.
 The algorithm is IPOPT's (Waechter & Biegler, Math. Program. 106, 2006; the IPOPT
 options named here have IPOPT's defaults) on the same NLP: gradient-based scaling at the
 start, bounds relaxed by bound_relax_factor, the adaptive barrier with the
-quality-function oracle and a monotone mode when the KKT error stalls, the fraction to
+quality-function oracle and a monotone mode when the KKT error stalls (IPOPT's
+adaptive_mu_globalization kkt-error; IPOPT's default, obj-constr-filter, and IPOPT's free
+mode tau = 1 - error were slower on the transitions, docs/WALKING.md), the fraction to
 the boundary, the inertia correction of delta_w and delta_c, the filter line search with
 its switching condition and Armijo rule, and the kappa_Sigma safeguard of the bound
 multipliers. It has no restoration phase and no second-order corrections: where the line

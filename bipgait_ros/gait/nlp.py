@@ -261,6 +261,7 @@ class GaitNLP:
         self.phase_model = dict(zip(self.phase_keys, kind.phases))
         self.n_p = 1 if kind.periodic else N_BOUNDARY_PARAMETERS
         self.output_rows = {}
+        self._compiled_instants: dict = {}
         self.slices = self._layout()
         self.n_w = self.slices[self.knot_slice(self.phase_keys[-1])].stop
         self._build()
@@ -374,14 +375,22 @@ class GaitNLP:
         return (dict(zip(self.phase_keys, out[:n])), [v.item() for v in out[n:2 * n]],
                 out[2 * n].item(), out[2 * n + 1].item())
 
+    def use_compiled_instants(self, functions: dict) -> None:
+        """Compiled copies of the instant functions, by phase model (derivatives.py's value
+        blocks), for :meth:`phase_at`: the same values, 5x faster than CasADi's virtual
+        machine on the 1 kHz grid of a step's verification."""
+        self._compiled_instants = dict(functions)
+
     def phase_at(self, key: str, p, duration, geometry, tau):
         """The phase's instant outputs (POINT_OUTPUTS, the cost density and, in single
-        support, the obstacle margins) at normalised times tau, from spline data p."""
+        support, the obstacle margins) at normalised times tau, from spline data p, as
+        arrays with one column per tau."""
         model = self.phase_model[key]
-        n = len(np.atleast_1d(tau))
-        y = ca.vertcat(*[ca.mtimes(ca.DM(self.spline(key).basis(tau, d)), p).T for d in (0, 1, 2)])
-        arg = ca.vertcat(y, ca.repmat(duration, 1, n), *[ca.repmat(g, 1, n) for g in geometry])
-        out = self.instant[model].map(n)(arg)
+        tau, p = np.atleast_1d(tau), np.asarray(p, dtype=float)
+        n = len(tau)
+        y = np.vstack([(self.spline(key).basis(tau, d) @ p).T for d in (0, 1, 2)])
+        arg = np.vstack([y, np.full((1, n), float(duration)), *[np.full((1, n), float(g)) for g in geometry]])
+        out = np.array(self._compiled_instants.get(model, self.instant[model]).map(n)(arg))
         return {k: out[rows, :] for k, rows in self.output_rows[model].items()}
 
     # -- the NLP --------------------------------------------------------------------

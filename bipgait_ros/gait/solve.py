@@ -275,6 +275,7 @@ class GaitSolver:
         self.options = options
         self.nlp = nlp or GaitNLP(robot, options, kind=kind)
         self.derivatives = StructuredDerivatives(self.nlp, compile_dir)
+        self.nlp.use_compiled_instants(self.derivatives.value_blocks)  # the 1 kHz verification's
         self._callback = _IterationCallback(self.nlp)
         self._screened: OrderedDict = OrderedDict()
         self._ipopt = {
