@@ -14,6 +14,11 @@ reported.
 smaller ones pass (the first failure ends that direction). Every transition is solved
 from its cycles' steps (WalkPlanner's guesses), stopped after --max-iterations. ``--store DIR`` keeps the verified steps (a later walk reuses them).
 
+``--stop-routes 1.6,1.3``: from each speed to rest, the route ``stop_from`` takes (the
+fewest transitions at hand) against the 0.1 m/s chain ``bridge`` takes, then the stop:
+steps, time and step lengths after the last cycle step, the sum of J, the peak torque,
+the walk's verification with its junctions (no solve where the steps are packaged).
+
 ``--steps start:0.4,stop:0.4 --store DIR``: solve and store start and stop steps
 (``--store bipgait_ros/data/steps`` makes the packaged ones); ``start:0.2:1.6:0.1`` or
 ``stop:0.2/0.4`` for several speeds (failures are recorded, not raised). Each starts from
@@ -160,6 +165,31 @@ def feasibility(speeds, deltas, store_dir=None, max_iterations: int = 600) -> li
     return rows
 
 
+def stop_routes(speeds) -> list[dict]:
+    from bipgait_ros.gait.step_cache import packaged_step_dir
+    from bipgait_ros.gait.steps import Step
+    from bipgait_ros.gait.walk import Walk
+
+    planner = _planner(guesses=[packaged_step_dir()])
+    rows = []
+    for v in speeds:
+        stop = planner.stop(0.4)
+        for label, down in (("0.1 m/s chain (bridge)", planner.bridge(v, 0.4)),
+                            ("fewest at hand (stop_from)", planner.fewest_down(v, 0.4))):
+            steps = [Step.from_cycle(planner.cycle(v))] + down + [stop]
+            walk = Walk()
+            walk.extend(steps)
+            after = steps[1:]
+            rows.append({"from": v, "route": label, "steps": [[s.kind, s.from_speed, s.to_speed] for s in after],
+                         "time_s": walk.duration - steps[0].step_time,
+                         "step_lengths_m": sum(s.step_length for s in after),
+                         "J_sum": sum(s.figures["J"] for s in after),
+                         "peak_torque": max(max(s.figures["peak_torque"].values()) for s in after),
+                         "verified": walk.verify()["passed"]})
+            print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
 def store_steps(spec: str, store_dir, guesses) -> list[dict]:
     """Solve start:V and stop:V steps (V a list or a range) into the store, each from the
     optimum of the same step in ``guesses`` if there is one (a step already there for the
@@ -197,6 +227,7 @@ def main() -> None:
     p.add_argument("--deltas", default="0.1,0.2,0.3,0.4,0.6")
     p.add_argument("--max-iterations", type=int, default=600,
                    help="feasibility: a solve still running after this many iterations counts as failed")
+    p.add_argument("--stop-routes", help="speeds whose routes to rest to compare, e.g. 1.6,1.3,1.0,0.8")
     p.add_argument("--steps", help="start and stop steps to solve and store, e.g. start:0.4,stop:0.4")
     p.add_argument("--store", help="step store directory (written)")
     p.add_argument("--guesses", nargs="*", metavar="DIR",
@@ -210,6 +241,8 @@ def main() -> None:
     if args.feasibility:
         out["feasibility"] = feasibility(_speeds(args.speeds), [float(d) for d in args.deltas.split(",")], args.store,
                                          args.max_iterations)
+    if args.stop_routes:
+        out["stop_routes"] = stop_routes(_speeds(args.stop_routes))
     if args.steps:
         from bipgait_ros.gait.step_cache import packaged_step_dir
 

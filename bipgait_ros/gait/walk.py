@@ -363,15 +363,40 @@ class WalkPlanner:
 
     def stop_from(self, a: float) -> list[Step]:
         """From cycle speed a to rest: transitions down to the fastest speed <= a from which
-        a stop is feasible (one at hand first), then the stop."""
+        a stop is feasible (one at hand first), then the stop. The way down is the fewest
+        transitions at hand where they reach there (:meth:`fewest_down`: a stop command
+        brings the robot to rest in as few steps as the stored and solved steps allow;
+        from 1.6 m/s through the packaged 1.6 -> 1.2 -> 0.4 m/s, two transitions before the
+        stop instead of twelve), else :meth:`bridge`."""
         failure = None
         for v in self._speeds_to_try("stop", a):
             try:
                 stop = self.stop(v)
-                return self.bridge(a, v) + [stop]
+                down = self.fewest_down(a, v)
+                return (down if down is not None else self.bridge(a, v)) + [stop]
             except GaitFailure as exc:
                 failure = exc
         raise GaitFailure(failure.reason, f"no stop step from any speed up to {a:.2f} m/s: {failure}") from failure
+
+    def fewest_down(self, a: float, v: float) -> list[Step] | None:
+        """The fewest transitions at hand (:meth:`available`) from cycle speed a down to v,
+        each slowing down, the gentler first step where several routes are as short; None
+        if those at hand do not reach v."""
+        speeds = [_grid(v + k * self.resolution, self.resolution) for k in range(int(round((a - v) / self.resolution)) + 1)]
+        steps_to_v = {v: 0}  # fewest transitions at hand from a speed to v
+        for x in speeds[1:]:
+            reach = [steps_to_v[y] for y in speeds if y < x and y in steps_to_v and self.available("transition", x, y)]
+            if reach:
+                steps_to_v[x] = 1 + min(reach)
+        if a not in steps_to_v:
+            return None
+        route, x = [], a
+        while x != v:
+            y = max(y for y in speeds if y < x and steps_to_v.get(y) == steps_to_v[x] - 1
+                    and self.available("transition", x, y))
+            route.append(self.transition(x, y))
+            x = y
+        return route
 
 
 def parse_plan(spec: str) -> list[tuple[int, float]]:

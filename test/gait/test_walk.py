@@ -369,9 +369,9 @@ def test_bipgait_walk_refuses_bad_plans_before_solving(plan, message, tmp_path):
 
 
 class _RoutePlanner(WalkPlanner):
-    """The planner's routing with stand-in steps: one transition bridges at most 0.2 m/s,
-    starts reach at most 0.5 m/s, stops leave from at most 0.6 m/s; ``at_hand`` steps
-    need no solve."""
+    """The planner's routing with stand-in steps: one transition solved bridges at most
+    0.2 m/s, starts reach at most 0.5 m/s, stops leave from at most 0.6 m/s; ``at_hand``
+    steps need no solve (a stored transition of any size)."""
 
     def __init__(self, at_hand=(), of_another_robot=()):
         super().__init__(solvers=None, max_speed_change=0.4)
@@ -384,7 +384,7 @@ class _RoutePlanner(WalkPlanner):
         return (kind, a, b) in self.another_robots
 
     def transition(self, a, b):
-        if abs(b - a) > 0.2 + 1e-9:
+        if ("transition", a, b) not in self.at_hand and abs(b - a) > 0.2 + 1e-9:
             raise GaitFailure("infeasible", f"{a} -> {b} too far")
         return ("transition", a, b)
 
@@ -420,6 +420,43 @@ def test_large_speed_changes_are_chained_through_intermediate_speeds():
     # grid steps at hand are preferred to one transition that needs a solve
     planner = _RoutePlanner(at_hand=[("transition", 0.4, 0.5), ("transition", 0.5, 0.6)])
     assert planner.bridge(0.4, 0.6) == [("transition", 0.4, 0.5), ("transition", 0.5, 0.6)]
+
+
+def test_a_stop_takes_the_fewest_transitions_at_hand():
+    grid = [round(0.4 + 0.1 * k, 1) for k in range(13)]  # 0.4 .. 1.6
+    chain = [("transition", b, a) for a, b in zip(grid, grid[1:])] + [("stop", 0.4, 0.0)]
+    planner = _RoutePlanner(at_hand=chain)
+    assert planner.stop_from(1.6) == chain[::-1][1:] + [("stop", 0.4, 0.0)]  # twelve 0.1 m/s steps
+    large = [("transition", 1.6, 1.2), ("transition", 1.2, 0.4), ("transition", 1.0, 0.8),
+             ("transition", 1.0, 0.6), ("transition", 0.8, 0.4), ("transition", 0.6, 0.4)]
+    planner = _RoutePlanner(at_hand=chain + large)
+    assert planner.stop_from(1.6) == [("transition", 1.6, 1.2), ("transition", 1.2, 0.4), ("stop", 0.4, 0.0)]
+    assert planner.stop_from(1.3) == [("transition", 1.3, 1.2), ("transition", 1.2, 0.4), ("stop", 0.4, 0.0)]
+    # two routes of two steps from 1.0 m/s: the gentler first step
+    assert planner.stop_from(1.0) == [("transition", 1.0, 0.8), ("transition", 0.8, 0.4), ("stop", 0.4, 0.0)]
+    assert planner.stop_from(0.5) == [("transition", 0.5, 0.4), ("stop", 0.4, 0.0)]
+    # nothing at hand reaches the stop: bridged (solved) as before
+    planner = _RoutePlanner(at_hand=[("stop", 0.4, 0.0), ("transition", 1.6, 1.2)])
+    assert planner.fewest_down(1.6, 0.4) is None
+    route = planner.stop_from(1.6)
+    assert route[-1] == ("stop", 0.4, 0.0) and all(abs(t[2] - t[1]) <= 0.2 + 1e-9 for t in route[:-1])
+
+
+@pytest.mark.parametrize("speed, route", [
+    (1.6, [("transition", 1.6, 1.2), ("transition", 1.2, 0.4), ("stop", 0.4, 0.0)]),
+    (1.4, [("transition", 1.4, 0.6), ("transition", 0.6, 0.4), ("stop", 0.4, 0.0)]),
+    (0.9, [("transition", 0.9, 0.8), ("transition", 0.8, 0.4), ("stop", 0.4, 0.0)]),  # the gentler first
+    (0.7, [("transition", 0.7, 0.4), ("stop", 0.4, 0.0)]),
+])
+def test_a_stop_from_speed_walks_the_packaged_steps_down(walk_planner, speed, route):
+    """With the packaged slowing-down transitions (from the feasibility table's store)
+    every atlas speed comes to rest in at most two transitions and the stop, none solved."""
+    steps = walk_planner.stop_from(speed)
+    assert [(s.kind, s.from_speed, s.to_speed) for s in steps] == route
+    assert all("stored" in s.solution.notes for s in steps), [s.solution.notes for s in steps]
+    walk = Walk()
+    walk.extend([Step.from_cycle(walk_planner.cycle(speed))] + steps)  # junctions checked on append
+    assert walk.verify()["passed"]
 
 
 def test_packaged_steps_belong_to_this_robot_file_and_the_default_options():
