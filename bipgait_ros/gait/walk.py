@@ -372,7 +372,11 @@ class WalkPlanner:
         for v in self._speeds_to_try("stop", a):
             try:
                 stop = self.stop(v)
-                down = self.fewest_down(a, v)
+                try:
+                    down = self.fewest_down(a, v)
+                except GaitFailure as exc:  # a stored step of other cycles whose solve failed
+                    self.log(f"the fewest steps down from {a:.2f} m/s failed ({exc}); bridging")
+                    down = None
                 return (down if down is not None else self.bridge(a, v)) + [stop]
             except GaitFailure as exc:
                 failure = exc

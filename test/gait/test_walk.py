@@ -422,6 +422,16 @@ def test_large_speed_changes_are_chained_through_intermediate_speeds():
     assert planner.bridge(0.4, 0.6) == [("transition", 0.4, 0.5), ("transition", 0.5, 0.6)]
 
 
+class _FailingWhenUsed(_RoutePlanner):
+    """1.2 -> 0.4 m/s is at hand but fails when used (stored between other cycles, and its
+    solve failed)."""
+
+    def transition(self, a, b):
+        if (a, b) == (1.2, 0.4):
+            raise GaitFailure("infeasible", "stored for other cycles, and its solve failed")
+        return super().transition(a, b)
+
+
 def test_a_stop_takes_the_fewest_transitions_at_hand():
     grid = [round(0.4 + 0.1 * k, 1) for k in range(13)]  # 0.4 .. 1.6
     chain = [("transition", b, a) for a, b in zip(grid, grid[1:])] + [("stop", 0.4, 0.0)]
@@ -435,6 +445,9 @@ def test_a_stop_takes_the_fewest_transitions_at_hand():
     # two routes of two steps from 1.0 m/s: the gentler first step
     assert planner.stop_from(1.0) == [("transition", 1.0, 0.8), ("transition", 0.8, 0.4), ("stop", 0.4, 0.0)]
     assert planner.stop_from(0.5) == [("transition", 0.5, 0.4), ("stop", 0.4, 0.0)]
+    # a step at hand that fails when used (stored between other cycles, its solve failed): bridged
+    planner = _FailingWhenUsed(at_hand=chain + [("transition", 1.6, 1.2), ("transition", 1.2, 0.4)])
+    assert planner.stop_from(1.6) == chain[::-1][1:] + [("stop", 0.4, 0.0)]
     # nothing at hand reaches the stop: bridged (solved) as before
     planner = _RoutePlanner(at_hand=[("stop", 0.4, 0.0), ("transition", 1.6, 1.2)])
     assert planner.fewest_down(1.6, 0.4) is None
