@@ -15,7 +15,7 @@ smaller ones pass (the first failure ends that direction). Every transition is s
 from its cycles' steps (WalkPlanner's guesses), stopped after --max-iterations. ``--store DIR`` keeps the verified steps (a later walk reuses them).
 
 ``--stop-routes 1.6,1.3``: from each speed to rest, the route ``stop_from`` takes (the
-fewest transitions at hand) against the 0.1 m/s chain ``bridge`` takes, then the stop:
+fewest transitions at hand) against the 0.1 m/s chain it took before, then the stop:
 steps, time and step lengths after the last cycle step, the sum of J, the peak torque,
 the walk's verification with its junctions (no solve where the steps are packaged).
 
@@ -174,7 +174,9 @@ def stop_routes(speeds) -> list[dict]:
     rows = []
     for v in speeds:
         stop = planner.stop(0.4)
-        for label, down in (("0.1 m/s chain (bridge)", planner.bridge(v, 0.4)),
+        chain = [round(v - 0.1 * k, 6) for k in range(int(round((v - 0.4) / 0.1)) + 1)]
+        for label, down in (("the 0.1 m/s chain (stop_from before 2026-12-18's sixth session)",
+                             [planner.transition(x, y) for x, y in zip(chain, chain[1:])]),
                             ("fewest at hand (stop_from)", planner.fewest_down(v, 0.4))):
             steps = [Step.from_cycle(planner.cycle(v))] + down + [stop]
             walk = Walk()
