@@ -201,6 +201,11 @@ class WalkPlanner:
                              f"[{self.min_speed}, {self.max_speed}] m/s")
         return _grid(speed, self.resolution)
 
+    def grid_speeds(self, a: float, b: float) -> list[float]:
+        """The grid speeds from a to b, both included, in that order."""
+        step = math.copysign(self.resolution, b - a)
+        return [_grid(a + k * step, self.resolution) for k in range(int(round(abs(b - a) / self.resolution)) + 1)]
+
     def cycle(self, speed: float) -> GaitResult:
         if speed not in self.cycles:
             if self._seeds is None:
@@ -296,8 +301,7 @@ class WalkPlanner:
         grid steps all at hand (solved or stored) is preferred to one step that is not."""
         if a == b:
             return []
-        grid = [_grid(a + k * math.copysign(self.resolution, b - a), self.resolution)
-                for k in range(int(round(abs(b - a) / self.resolution)) + 1)]
+        grid = self.grid_speeds(a, b)
         if (len(grid) > 2 and not self.available("transition", a, b)
                 and all(self.available("transition", x, y) for x, y in zip(grid, grid[1:]))):
             return [self.transition(x, y) for x, y in zip(grid, grid[1:])]
@@ -386,18 +390,18 @@ class WalkPlanner:
         """The fewest transitions at hand (:meth:`available`) from cycle speed a down to v,
         each slowing down, the gentler first step where several routes are as short; None
         if those at hand do not reach v."""
-        speeds = [_grid(v + k * self.resolution, self.resolution) for k in range(int(round((a - v) / self.resolution)) + 1)]
+        speeds = self.grid_speeds(v, a)
+        at_hand = {(x, y) for i, x in enumerate(speeds) for y in speeds[:i] if self.available("transition", x, y)}
         steps_to_v = {v: 0}  # fewest transitions at hand from a speed to v
         for x in speeds[1:]:
-            reach = [steps_to_v[y] for y in speeds if y < x and y in steps_to_v and self.available("transition", x, y)]
+            reach = [steps_to_v[y] for y in steps_to_v if (x, y) in at_hand]
             if reach:
                 steps_to_v[x] = 1 + min(reach)
         if a not in steps_to_v:
             return None
         route, x = [], a
         while x != v:
-            y = max(y for y in speeds if y < x and steps_to_v.get(y) == steps_to_v[x] - 1
-                    and self.available("transition", x, y))
+            y = max(y for y in steps_to_v if steps_to_v[y] == steps_to_v[x] - 1 and (x, y) in at_hand)
             route.append(self.transition(x, y))
             x = y
         return route

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from bipgait_ros.gait.pipeline import GaitFailure, GaitResult
 from bipgait_ros.gait.steps import Step
-from bipgait_ros.gait.walk import WalkPlanner, _grid
+from bipgait_ros.gait.walk import WalkPlanner
 from bipgait_ros.gait.walk_engine import Route
 
 STEPS_DIR = "steps"
@@ -59,10 +59,7 @@ def _init_worker(robot_file: str, options, limits: dict, store: str, parent_pid:
 
 def _candidates(planner: WalkPlanner, a: float, b: float) -> list:
     """(kind, from, to) of every step a route from a to b may use (grid speeds between)."""
-    r = planner.resolution
-    lo, hi = (a, b) if a <= b else (b, a)
-    grid = [_grid(lo + k * r, r) for k in range(int(round((hi - lo) / r)) + 1)]
-    grid = [v for v in grid if v > 0.0]
+    grid = [v for v in planner.grid_speeds(min(a, b), max(a, b)) if v > 0.0]
     out = [("transition", u, v) for u in grid for v in grid if u != v]
     if a == 0.0:
         out += [("start", 0.0, v) for v in grid]
