@@ -174,7 +174,7 @@ def stop_routes(speeds) -> list[dict]:
     rows = []
     for v in speeds:
         stop = planner.stop(0.4)
-        chain = [round(v - 0.1 * k, 6) for k in range(int(round((v - 0.4) / 0.1)) + 1)]
+        chain = planner.grid_speeds(v, 0.4)
         for label, down in (("the 0.1 m/s chain (stop_from before 2026-12-18's sixth session)",
                              [planner.transition(x, y) for x, y in zip(chain, chain[1:])]),
                             ("fewest at hand (stop_from)", planner.fewest_down(v, 0.4))):
